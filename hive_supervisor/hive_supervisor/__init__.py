@@ -1,0 +1,1 @@
+"""hive_supervisor"""

@@ -1,0 +1,171 @@
+"""Open- and closed-loop sortie strategies (Section IV): uploads in, next parameters out.
+
+A strategy is a pure object -- no ROS, no simulator -- that the hive drives one
+sortie at a time::
+
+    strategy = SortieStrategy(scenario, planner, mode="closed")
+    while not strategy.done:
+        p = strategy.next_sortie()                 # SortieParams for sortie strategy.sortie_index
+        visits = <fly the sortie: micro model in process, or swarm uploads over ROS 2>
+        strategy.record_upload(strategy.sortie_index, visits)
+
+* ``open``: the planner optimises all beta sorties jointly at the first call, from
+  zero recorded visits; the uploads are recorded (for the report) but never change
+  the plan (the paper's open-loop strategy).
+* ``closed``: before sortie ``j`` the planner optimises from the visits actually
+  recorded in sorties ``1..j-1`` (``nu(p_{j-1}, t_s)`` of Section IV). With
+  ``horizon="single"`` (the paper) it optimises sortie ``j`` alone; with
+  ``horizon="remaining"`` it optimises sorties ``j..beta`` jointly and flies the
+  first (receding horizon). An optional ``drift_estimator`` fits the unknown wind to
+  the uploads and hands it to the planner, which puts it into ``k^v``.
+
+The planner is any object with
+``plan(initial_visits, n_sorties, *, sortie_index, drift) -> list[SortieParams]``
+(see :mod:`hive_supervisor.optimize`); it must be deterministic for a given seed
+and ``sortie_index`` so that a run over ROS 2 and a run in process agree exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bee_agent.params import SortieParams
+
+from . import metrics
+
+MODES = ("open", "closed")
+HORIZONS = ("single", "remaining")
+
+
+class UploadError(ValueError):
+    """An upload that does not fit the strategy's state; the message names the field."""
+
+
+def check_visit_map(visits, num_cells: int, field_name: str = "visits_per_cell") -> np.ndarray:
+    """Return ``visits`` as a float array (M,), or raise :class:`UploadError`."""
+    arr = np.asarray(visits, dtype=float).reshape(-1)
+    if arr.size != num_cells:
+        raise UploadError(f"{field_name}: expected {num_cells} cells, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise UploadError(f"{field_name}: contains NaN or infinite values")
+    if np.any(arr < 0):
+        raise UploadError(f"{field_name}: contains negative visit counts")
+    return arr
+
+
+@dataclass
+class SortieRecord:
+    """What the hive knows about one sortie."""
+
+    index: int
+    params: SortieParams
+    predicted_visits: np.ndarray | None = None   # macro prediction of this sortie's visits
+    uploaded_visits: np.ndarray | None = None    # what the swarm recorded (sum over shards)
+    drift_estimate: tuple | None = None          # wind estimate used to plan this sortie
+    extra: dict = field(default_factory=dict)    # planner diagnostics (evaluations, trace, ...)
+
+
+class SortieStrategy:
+    """Drives beta sorties of a scenario; see the module docstring."""
+
+    def __init__(self, scenario, planner, *, mode: str = "closed", horizon: str = "single",
+                 drift_estimator=None, predictor=None):
+        if mode not in MODES:
+            raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        if horizon not in HORIZONS:
+            raise ValueError(f"horizon: expected one of {', '.join(HORIZONS)}, got {horizon!r}")
+        self.scenario = scenario
+        self.layout = scenario.layout
+        self.planner = planner
+        self.mode = mode
+        self.horizon = horizon
+        self.drift_estimator = drift_estimator
+        self.predictor = predictor          # callable(params, drift) -> predicted visits (M,), optional
+        self.sortie_count = scenario.objective.sorties
+        self.records: list[SortieRecord] = []
+        self._open_plan: list | None = None
+
+    # -------------------------------------------------------------------------------
+    @property
+    def sortie_index(self) -> int:
+        """1-based index of the sortie to fly next (or being flown)."""
+        done = sum(1 for r in self.records if r.uploaded_visits is not None)
+        return done + 1
+
+    @property
+    def done(self) -> bool:
+        return self.sortie_index > self.sortie_count
+
+    @property
+    def recorded_visits(self) -> np.ndarray:
+        """Total visits per cell uploaded so far (the closed loop's ``nu``)."""
+        total = np.zeros(self.layout.num_cells)
+        for r in self.records:
+            if r.uploaded_visits is not None:
+                total += r.uploaded_visits
+        return total
+
+    def _current_drift(self):
+        if self.drift_estimator is None or self.mode != "closed":
+            return None
+        flown = [r for r in self.records if r.uploaded_visits is not None]
+        if not flown:
+            return None
+        return tuple(float(x) for x in self.drift_estimator.estimate(
+            [r.params for r in flown], [r.uploaded_visits for r in flown]))
+
+    def next_sortie(self) -> SortieParams:
+        """Parameters of sortie :attr:`sortie_index`; planning happens on the first call
+        for that sortie, later calls return the same parameters."""
+        if self.done:
+            raise RuntimeError("all sorties are done")
+        j = self.sortie_index
+        if len(self.records) >= j:
+            return self.records[j - 1].params
+        drift = self._current_drift()
+        extra = {}
+        if self.mode == "open":
+            if self._open_plan is None:
+                self._open_plan = list(self.planner.plan(np.zeros(self.layout.num_cells), self.sortie_count,
+                                                         sortie_index=1, drift=None))
+                extra = dict(getattr(self.planner, "last_info", {}) or {})
+            params = self._open_plan[j - 1]
+        else:
+            n = 1 if self.horizon == "single" else self.sortie_count - j + 1
+            plan = self.planner.plan(self.recorded_visits, n, sortie_index=j, drift=drift)
+            params = plan[0]
+            extra = dict(getattr(self.planner, "last_info", {}) or {})
+        predicted = self.predictor(params, drift) if self.predictor is not None else None
+        self.records.append(SortieRecord(index=j, params=params, predicted_visits=predicted,
+                                         drift_estimate=drift, extra=extra))
+        return params
+
+    def record_upload(self, sortie_index: int, visits) -> bool:
+        """Record the swarm's visits of sortie ``sortie_index`` (summed over shards).
+
+        Returns True when recorded, False for an exact duplicate of an upload already
+        recorded (idempotent). Raises :class:`UploadError` -- and changes nothing --
+        for a wrong size, negative/NaN counts, or a sortie that was not broadcast or
+        differs from the one already recorded.
+        """
+        arr = check_visit_map(visits, self.layout.num_cells)
+        if not 1 <= sortie_index <= len(self.records):
+            raise UploadError(f"sortie_index: {sortie_index} was not broadcast "
+                              f"(next expected {self.sortie_index})")
+        rec = self.records[sortie_index - 1]
+        if rec.uploaded_visits is not None:
+            if np.array_equal(rec.uploaded_visits, arr):
+                return False
+            raise UploadError(f"sortie_index: sortie {sortie_index} already has a different upload (stale)")
+        rec.uploaded_visits = arr
+        return True
+
+    # -------------------------------------------------------------------------------
+    def metrics_so_far(self) -> dict:
+        """f1, f2, f3 and cultivar means of the recorded visits."""
+        return metrics.summary(self.recorded_visits, self.layout)
+
+    def params_list(self) -> list:
+        return [r.params for r in self.records]

@@ -1,0 +1,45 @@
+# Entry points of the project. `make run` / `make test` set up .venv/ on first use
+# (scripts/setup_env.sh; cheap when nothing changed).
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+REPO   := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
+VENV   ?= $(REPO)/.venv
+PY     := $(VENV)/bin/python
+PYTEST_ARGS ?= -q -p no:cacheprovider
+
+# Runtime environment of every ROS process started from here: discovery stays on this
+# machine, logs go to a scratch dir, ament_index finds the packages installed in the venv.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_LOG_DIR ?= /tmp/bee-swarm-ros-log-$(shell id -u)
+export AMENT_PREFIX_PATH := $(VENV)$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
+# the domain of `make run` (tests pick their own, in 40..99)
+export ROS_DOMAIN_ID ?= 37
+# a venv python must re-run the ROS wheels' bootstrap itself
+unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
+
+COLCON_DIR ?= /tmp/bee-swarm-colcon-$(shell id -u)
+
+.PHONY: help setup test run colcon-check clean
+
+help:
+	@echo "make run           set up .venv if needed, then run the main job"
+	@echo "make test          set up .venv if needed, then run the whole test suite"
+	@echo "make setup         create/update .venv (scripts/setup_env.sh)"
+	@echo "make colcon-check  colcon build of the workspace into $(COLCON_DIR)"
+	@echo "make clean         remove .venv and build outputs"
+
+setup:
+	@bash $(REPO)/scripts/setup_env.sh
+
+test: setup
+	cd $(REPO) && $(PY) -m pytest tests $(PYTEST_ARGS)
+
+run: setup
+	cd $(REPO) && $(VENV)/bin/pollinate evaluate --scenario uniform --params paper-table-2 --model macro
+
+colcon-check: setup
+	@bash $(REPO)/scripts/colcon_check.sh "$(COLCON_DIR)"
+
+clean:
+	rm -rf $(VENV) $(REPO)/build $(REPO)/install $(REPO)/log

@@ -1,0 +1,15 @@
+# Per-cell flower-visit counts of one simulator shard for one sortie, uploaded by
+# swarm_sim_node to hive_supervisor_node. Units: time s.
+# Published reliable + keep-all: uploads must not be dropped.
+
+string experiment_id            # echoes SortieBroadcast.experiment_id
+uint32 sortie_index             # echoes SortieBroadcast.sortie_index (1-based)
+uint32 shard_index              # k, 0-based index of the uploading shard (0 .. shard_count-1)
+uint32 shard_count              # K, number of shards (echoed, for consistency checks)
+uint32 robots_flown             # number of robots this shard simulated in this sortie
+uint32 nx                       # number of grid cells along x (west -> east)
+uint32 ny                       # number of grid cells along y (south -> north)
+float64[] visits_per_cell       # visit counts; length nx*ny, row-major: index i = iy*nx + ix,
+                                # cell 0 at the south-west corner [visits]
+float64 simulated_time          # simulated time covered by this shard's sortie [s]
+float64 wall_time               # wall-clock time the shard spent computing it [s]

@@ -1,0 +1,98 @@
+"""field_world_node: serves the blueberry field's layout to the hive and the swarm.
+
+Parameters (``field_world/config/field_world_node.yaml``):
+
+* ``scenario`` (string, default ``wind``): built-in scenario name or path of a scenario
+  YAML; only its ``field`` (and targets) are used.
+* ``frame_id`` (string, default ``field``): frame of the occupancy grid.
+
+Interfaces (QoS chosen on purpose, see docs/ROS.md):
+
+* service ``field/get_layout`` (``bee_interfaces/srv/GetFieldLayout``): the layout, for
+  nodes that need it at start-up (the hive and every swarm shard call it);
+* topic ``field/layout`` (``bee_interfaces/msg/FieldLayout``), published once,
+  **reliable + transient-local, depth 1** (latched): any later subscriber with a
+  transient-local reader gets it;
+* topic ``field/occupancy`` (``nav_msgs/msg/OccupancyGrid``), latched the same way:
+  0 free, 50 cultivar 1, 75 cultivar 2, 90 other cultivars, 100 hive (see
+  :mod:`field_world.ros_convert`); resolution = ``cell_size`` in the scenario's unit (ft).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+import rclpy.executors
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .ros_convert import declare_parameters, layout_to_msg, occupancy_grid_msg
+from .scenario import ScenarioError, load_scenario
+
+LAYOUT_TOPIC = "field/layout"
+OCCUPANCY_TOPIC = "field/occupancy"
+LAYOUT_SERVICE = "field/get_layout"
+
+#: Latched: reliable, transient-local, keep the last (only) sample.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class FieldWorldNode(Node):
+    """Loads the scenario's field and serves it (see the module docstring)."""
+
+    def __init__(self, *, context=None, node_name: str = "field_world_node", parameter_overrides=None, **kw):
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [], **kw)
+        from bee_interfaces.msg import FieldLayout as FieldLayoutMsg
+        from bee_interfaces.srv import GetFieldLayout
+        from nav_msgs.msg import OccupancyGrid
+
+        self.config = declare_parameters(self, {"scenario": "wind", "frame_id": "field"})
+        self.scenario = load_scenario(self.config["scenario"])     # ScenarioError propagates to main()
+        self.layout = self.scenario.layout
+        self._layout_msg = layout_to_msg(self.layout)
+
+        self.layout_pub = self.create_publisher(FieldLayoutMsg, LAYOUT_TOPIC, LATCHED_QOS)
+        self.occupancy_pub = self.create_publisher(OccupancyGrid, OCCUPANCY_TOPIC, LATCHED_QOS)
+        self.service = self.create_service(GetFieldLayout, LAYOUT_SERVICE, self._on_get_layout)
+        self.requests_served = 0
+
+        self.layout_pub.publish(self._layout_msg)
+        stamp = self.get_clock().now().to_msg()
+        self.occupancy_pub.publish(occupancy_grid_msg(self.layout, frame_id=self.config["frame_id"],
+                                                      stamp=stamp))
+        c = self.layout.counts()
+        self.get_logger().info(
+            f"field of scenario {self.scenario.name!r} ({self.scenario.source}): {c['nx']} x {c['ny']} cells of "
+            f"{c['cell_size']} (M={c['M']}, M_F={c['M_F']}, M_H={c['M_H']}, Q={c['Q']}); serving "
+            f"{LAYOUT_SERVICE}, latched {LAYOUT_TOPIC} and {OCCUPANCY_TOPIC}")
+
+    def _on_get_layout(self, request, response):
+        response.layout = self._layout_msg
+        self.requests_served += 1
+        self.get_logger().debug(f"layout served ({self.requests_served} requests)")
+        return response
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = FieldWorldNode()
+        rclpy.spin(node)
+    except ScenarioError as exc:
+        print(f"field_world_node: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

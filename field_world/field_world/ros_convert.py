@@ -1,0 +1,199 @@
+"""FieldLayout <-> ROS messages (``bee_interfaces/FieldLayout``, ``nav_msgs/OccupancyGrid``).
+
+The layout module stays ROS-free; this module is the only place where the field meets
+ROS message types (imported lazily, so :func:`occupancy_values` and the array helpers
+work without ROS). Sequence fields are filled from ``array.array`` buffers (``'d'``
+for float64[], ``'H'`` uint16[], ``'I'`` uint32[], ``'b'`` int8[]), which rclpy takes
+without a per-element Python conversion; they are read back with ``numpy.frombuffer``.
+
+Occupancy grid encoding (``field/occupancy``; one cell of the grid per layout cell,
+``resolution`` = ``cell_size`` in the scenario's length unit -- ft for the paper --,
+origin at the layout's south-west corner, row-major from the south-west cell exactly
+like the layout's cell index ``i = iy*nx + ix``):
+
+====================  =====
+cell                  value
+====================  =====
+no flowers (free)         0
+flowers, cultivar 1      50
+flowers, cultivar 2      75
+flowers, cultivar >= 3   90
+hive                    100
+====================  =====
+
+(the hive wins where a hive cell also holds flowers).
+"""
+
+from __future__ import annotations
+
+import array
+
+import numpy as np
+
+from .layout import FieldLayout, Rect
+
+OCC_FREE = 0
+OCC_HIVE = 100
+OCC_CULTIVAR = {1: 50, 2: 75}
+OCC_OTHER_CULTIVAR = 90
+
+
+# ------------------------------------------------------------------------------------
+# buffers
+# ------------------------------------------------------------------------------------
+def f64_array(values) -> array.array:
+    """``array.array('d')`` holding ``values`` (for a float64[] field)."""
+    a = array.array("d")
+    a.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return a
+
+
+def u16_array(values) -> array.array:
+    a = array.array("H")
+    a.frombytes(np.ascontiguousarray(values, dtype=np.uint16).tobytes())
+    return a
+
+
+def u32_array(values) -> array.array:
+    a = array.array("I")
+    if a.itemsize != 4:  # pragma: no cover - every Linux/macOS ABI has 4-byte unsigned int
+        raise RuntimeError("array('I') is not 32-bit on this platform")
+    a.frombytes(np.ascontiguousarray(values, dtype=np.uint32).tobytes())
+    return a
+
+
+def i8_array(values) -> array.array:
+    a = array.array("b")
+    a.frombytes(np.ascontiguousarray(values, dtype=np.int8).tobytes())
+    return a
+
+
+def to_numpy(seq, dtype) -> np.ndarray:
+    """A numpy copy of a message sequence field (array.array via the buffer protocol,
+    list, or numpy array)."""
+    return np.array(np.asarray(seq), dtype=dtype).reshape(-1)
+
+
+# ------------------------------------------------------------------------------------
+# FieldLayout message
+# ------------------------------------------------------------------------------------
+def layout_to_msg(layout: FieldLayout):
+    """A ``bee_interfaces/FieldLayout`` message describing ``layout``."""
+    from bee_interfaces.msg import FieldLayout as FieldLayoutMsg
+
+    msg = FieldLayoutMsg()
+    msg.cell_size = float(layout.cell_size)
+    msg.nx = int(layout.nx)
+    msg.ny = int(layout.ny)
+    msg.origin_x = float(layout.origin[0])
+    msg.origin_y = float(layout.origin[1])
+    msg.row_of_cell = u16_array(layout.row_of_cell)
+    msg.cultivar_of_cell = u16_array(layout.cultivar_of_cell)
+    msg.hive_cells = u32_array(layout.hive_cells)
+    msg.target_visits_per_cell = f64_array(layout.target_visits_per_cell)
+    msg.row_count = int(layout.num_rows)
+    msg.row_x_left = f64_array(layout.row_x_left)
+    msg.row_x_right = f64_array(layout.row_x_right)
+    msg.hive_x_min = float(layout.hive.x_min)
+    msg.hive_x_max = float(layout.hive.x_max)
+    msg.hive_y_min = float(layout.hive.y_min)
+    msg.hive_y_max = float(layout.hive.y_max)
+    return msg
+
+
+def layout_from_msg(msg) -> FieldLayout:
+    """The :class:`FieldLayout` of a ``bee_interfaces/FieldLayout`` message.
+
+    Raises ``ValueError`` (naming the field) for an inconsistent message."""
+    nx, ny = int(msg.nx), int(msg.ny)
+    if nx < 1 or ny < 1:
+        raise ValueError(f"nx, ny: grid {nx} x {ny} is empty")
+    if not float(msg.cell_size) > 0:
+        raise ValueError(f"cell_size: must be > 0, got {msg.cell_size}")
+    q = int(msg.row_count)
+    if len(msg.row_x_left) != q or len(msg.row_x_right) != q:
+        raise ValueError(f"row_x_left/row_x_right: expected row_count={q} entries, got "
+                         f"{len(msg.row_x_left)}/{len(msg.row_x_right)}")
+    m = nx * ny
+    for name in ("row_of_cell", "cultivar_of_cell", "target_visits_per_cell"):
+        if len(getattr(msg, name)) != m:
+            raise ValueError(f"{name}: expected nx*ny={m} entries, got {len(getattr(msg, name))}")
+    hive = to_numpy(msg.hive_cells, np.int64)
+    if hive.size and (hive.min() < 0 or hive.max() >= m):
+        raise ValueError(f"hive_cells: indices must lie in 0..{m - 1}")
+    return FieldLayout(
+        cell_size=float(msg.cell_size), nx=nx, ny=ny,
+        origin=(float(msg.origin_x), float(msg.origin_y)),
+        row_of_cell=to_numpy(msg.row_of_cell, np.int64),
+        cultivar_of_cell=to_numpy(msg.cultivar_of_cell, np.int64),
+        hive_cells=hive,
+        target_visits_per_cell=to_numpy(msg.target_visits_per_cell, np.float64),
+        row_x_left=to_numpy(msg.row_x_left, np.float64),
+        row_x_right=to_numpy(msg.row_x_right, np.float64),
+        hive=Rect(float(msg.hive_x_min), float(msg.hive_x_max), float(msg.hive_y_min), float(msg.hive_y_max)),
+    )
+
+
+# ------------------------------------------------------------------------------------
+# occupancy grid
+# ------------------------------------------------------------------------------------
+def occupancy_values(layout: FieldLayout) -> np.ndarray:
+    """int8 (M,) occupancy values of the cells (see the module docstring)."""
+    occ = np.full(layout.num_cells, OCC_FREE, dtype=np.int8)
+    cult = np.asarray(layout.cultivar_of_cell)
+    flowers = np.asarray(layout.row_of_cell) > 0
+    occ[flowers] = OCC_OTHER_CULTIVAR
+    for c, val in OCC_CULTIVAR.items():
+        occ[flowers & (cult == c)] = val
+    occ[np.asarray(layout.hive_cells, dtype=np.int64)] = OCC_HIVE
+    return occ
+
+
+def occupancy_grid_msg(layout: FieldLayout, *, frame_id: str = "field", stamp=None):
+    """A ``nav_msgs/OccupancyGrid`` of the field (see the module docstring)."""
+    from nav_msgs.msg import OccupancyGrid
+
+    msg = OccupancyGrid()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+        msg.info.map_load_time = stamp
+    msg.info.resolution = float(layout.cell_size)
+    msg.info.width = int(layout.nx)
+    msg.info.height = int(layout.ny)
+    msg.info.origin.position.x = float(layout.origin[0])
+    msg.info.origin.position.y = float(layout.origin[1])
+    msg.info.origin.position.z = 0.0
+    msg.info.origin.orientation.w = 1.0
+    msg.data = i8_array(occupancy_values(layout))
+    return msg
+
+
+# ------------------------------------------------------------------------------------
+# parameters
+# ------------------------------------------------------------------------------------
+def declare_parameters(node, defaults: dict) -> dict:
+    """Declare ``defaults`` (name -> default) on ``node`` with dynamic typing -- so that
+    ``-p wind_x:=1`` (an integer) is accepted for a float parameter -- and return the
+    values, converted to the type of each default."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    out = {}
+    for name, default in defaults.items():
+        node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+        value = node.get_parameter(name).value
+        if value is None:
+            value = default
+        if isinstance(default, bool):
+            if isinstance(value, str):
+                value = value.strip().lower() in ("1", "true", "yes", "on")
+            else:
+                value = bool(value)
+        elif isinstance(default, int):
+            value = int(value)
+        elif isinstance(default, float):
+            value = float(value)
+        elif isinstance(default, str):
+            value = str(value)
+        out[name] = value
+    return out

@@ -1,0 +1,21 @@
+# Parameters of hive_supervisor_node (hive_supervisor/node.py); defaults = the built-in wind
+# scenario, closed loop, as `pollinate optimize --scenario wind --strategy closed`.
+hive_supervisor_node:
+  ros__parameters:
+    scenario: wind          # built-in scenario name or scenario YAML path (field_world must serve the same field)
+    strategy: ""            # open | closed ("" = the scenario's objective.strategy: closed for wind)
+    optimizer: ""           # planner's optimiser ("" = its default)
+    budget: 0               # macro evaluations per plan call (0 = the node's default, DEFAULT_NODE_BUDGET)
+    seed: 0                 # planner seed and the swarm's base RNG seed (broadcast)
+    wind_estimation: false  # closed loop: fit the unknown wind to the uploads and plan with it
+    scheme: paper           # macro-model rate scheme
+    accounting: cumulative  # cumulative | paper-eq17
+    horizon: single         # closed loop: single (the paper) | remaining (receding horizon)
+    shard_count: 1          # K, number of swarm_sim shards that upload each sortie
+    sortie_timeout: 120.0   # [s] from a broadcast until every shard's upload must be in
+    layout_timeout: 60.0    # [s] waiting for field_world's layout service
+    out_dir: ""             # where to write params.yaml, result.json, plots, ros_run.json, sorties.tsv ("" = nowhere)
+    experiment_id: ""       # "" = <scenario>-seed<seed>-<random>
+    robots: 0               # overrides for tests (0 = the scenario's): N
+    sortie_duration: 0.0    # t_s [s]
+    sorties: 0              # beta

@@ -1,0 +1,323 @@
+"""Exact gradients of the macro model's sortie visits by the adjoint of the Euler recursion.
+
+Within one sortie the parameters are constant and the macro-continuous model
+(eq. 13) is linear in the state, so for any scalar ``L(V)`` of the visits
+``V`` accrued in one sortie (``V = dt k_hov sum_{n<T} fly_n``, exactly what
+:class:`hive_supervisor.macro.MacroModel` computes with ``integrator="euler"``)
+
+* a forward pass of the explicit-Euler recursion stores the flying populations
+  ``fly_n``, ``n = 0..T-1``;
+* a backward pass propagates the adjoint ``lambda_n = dL/dstate_n``
+  (``lambda_T = 0``; ``lambda_n = P^T lambda_{n+1} + dL/dV * dt k_hov`` on the fly
+  block) and accumulates, per cell ``i`` and direction ``d``,
+  ``S_d[i] = sum_n lambda_{n+1}[nbr_d(i)] fly_n[i]`` (and the same for the cell
+  itself and its hover species);
+* the sensitivities of ``L`` to each transfer rate ``k_{i->nbr_d(i)}``, to the loss
+  rate and to the hover rate of each cell follow in closed form
+  (``dL/dk_{i->j} = dt (S_j - S_i)``, ...), and the chain rule through the rate
+  build (:meth:`MacroModel.stencil`, differentiated by central differences of the
+  vectorised rate build -- exact for ``v``, ``D``, ``k_hov``, which enter the rates
+  linearly, and O(h^2) accurate for ``x_B``, ``y_B``) gives ``dL/dp``.
+
+``r_v`` is discrete and has no gradient; callers enumerate or perturb it.
+
+The cost of one gradient is about three forward evaluations (:data:`GRADIENT_COST`).
+The continuous parameters are ordered ``[v, D, k_hov (1 shared or Q per row), x_B, y_B]``
+(see :func:`continuous_vector`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bee_agent.params import SortieParams
+
+try:  # numba is a project requirement; the numpy fallback is slow but exact
+    import numba as _nb
+except Exception:  # pragma: no cover - depends on the environment
+    _nb = None
+
+GRADIENT_COST = 3
+"""Cost of one adjoint gradient in units of one macro sortie evaluation (measured ~2.5-3.5x)."""
+
+
+# ------------------------------------------------------------------------------------
+# parameter vector <-> SortieParams
+# ------------------------------------------------------------------------------------
+def continuous_names(num_rows: int, shared_k_hov: bool) -> list:
+    """Names of the continuous parameters in :func:`continuous_vector` order."""
+    k = ["k_hov"] if shared_k_hov else [f"k_hov_{q}" for q in range(1, num_rows + 1)]
+    return ["v", "D", *k, "x_B", "y_B"]
+
+
+def continuous_vector(params: SortieParams, shared_k_hov: bool) -> np.ndarray:
+    """``[v, D, k_hov.., x_B, y_B]`` of ``params`` (the first row's rate when shared)."""
+    k = params.hover_rate_per_row
+    k = k[:1] if shared_k_hov else k
+    return np.concatenate([[params.speed, params.diffusion], k, [params.beacon_x, params.beacon_y]])
+
+
+def params_from_continuous(x, switch_row: int, num_rows: int) -> SortieParams:
+    """Inverse of :func:`continuous_vector` (``k_hov`` expanded to ``num_rows`` rows)."""
+    x = np.asarray(x, dtype=float)
+    k = x[2:-2]
+    if k.size == 1:
+        k = np.repeat(k, num_rows)
+    return SortieParams(x[0], x[1], k, x[-2], x[-1], int(switch_row))
+
+
+# ------------------------------------------------------------------------------------
+# kernels
+# ------------------------------------------------------------------------------------
+def _forward_store_py(a, cW, cE, cS, cN, kf, kh, fly0, n_steps):
+    ny2, nx2 = a.shape
+    F = np.empty((n_steps, ny2, nx2))
+    f = fly0.copy()
+    h = np.zeros_like(f)
+    acc = np.zeros_like(f)
+    for n in range(n_steps):
+        F[n] = f
+        acc += f
+        fn = a * f + kf * h
+        fn[1:-1, 1:-1] += (cW[1:-1, 1:-1] * f[1:-1, :-2] + cE[1:-1, 1:-1] * f[1:-1, 2:]
+                           + cS[1:-1, 1:-1] * f[:-2, 1:-1] + cN[1:-1, 1:-1] * f[2:, 1:-1])
+        h = h - kf * h + kh * f
+        f = fn
+    return F, acc
+
+
+def _backward_py(a, cW, cE, cS, cN, kf, kh, F, gk):
+    n_steps, ny2, nx2 = F.shape
+    lf = np.zeros((ny2, nx2))
+    lh = np.zeros((ny2, nx2))
+    P = np.zeros((6, ny2, nx2))   # self, E, W, N, S, hover
+    for n in range(n_steps - 1, -1, -1):
+        f = F[n]
+        P[0] += lf * f
+        P[1, 1:-1, 1:-1] += lf[1:-1, 2:] * f[1:-1, 1:-1]
+        P[2, 1:-1, 1:-1] += lf[1:-1, :-2] * f[1:-1, 1:-1]
+        P[3, 1:-1, 1:-1] += lf[2:, 1:-1] * f[1:-1, 1:-1]
+        P[4, 1:-1, 1:-1] += lf[:-2, 1:-1] * f[1:-1, 1:-1]
+        P[5] += lh * f
+        new = a * lf + kh * lh + gk
+        new[1:-1, 1:-1] += (cW[1:-1, 2:] * lf[1:-1, 2:] + cE[1:-1, :-2] * lf[1:-1, :-2]
+                            + cS[2:, 1:-1] * lf[2:, 1:-1] + cN[:-2, 1:-1] * lf[:-2, 1:-1])
+        lh = kf * lf + (1.0 - kf) * lh
+        new[0, :] = 0.0
+        new[-1, :] = 0.0
+        new[:, 0] = 0.0
+        new[:, -1] = 0.0
+        lf = new
+    return P
+
+
+if _nb is not None:
+    @_nb.njit(cache=True, nogil=True)
+    def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps):  # pragma: no cover - compiled
+        ny2, nx2 = a.shape
+        F = np.empty((n_steps, ny2, nx2))
+        f0 = fly0.copy()
+        h0 = np.zeros_like(f0)
+        f1 = np.zeros_like(f0)
+        h1 = np.zeros_like(f0)
+        acc = np.zeros_like(f0)
+        for n in range(n_steps):
+            for iy in range(ny2):
+                for ix in range(nx2):
+                    F[n, iy, ix] = f0[iy, ix]
+            for iy in range(1, ny2 - 1):
+                for ix in range(1, nx2 - 1):
+                    f = f0[iy, ix]
+                    h = h0[iy, ix]
+                    f1[iy, ix] = (a[iy, ix] * f + cW[iy, ix] * f0[iy, ix - 1] + cE[iy, ix] * f0[iy, ix + 1]
+                                  + cS[iy, ix] * f0[iy - 1, ix] + cN[iy, ix] * f0[iy + 1, ix] + kf[iy, ix] * h)
+                    h1[iy, ix] = h - kf[iy, ix] * h + kh[iy, ix] * f
+                    acc[iy, ix] += f
+            f0, f1 = f1, f0
+            h0, h1 = h1, h0
+        return F, acc
+
+    @_nb.njit(cache=True, nogil=True)
+    def _backward_nb(a, cW, cE, cS, cN, kf, kh, F, gk):  # pragma: no cover - compiled
+        n_steps, ny2, nx2 = F.shape
+        l0 = np.zeros((ny2, nx2))
+        m0 = np.zeros((ny2, nx2))
+        l1 = np.zeros((ny2, nx2))
+        m1 = np.zeros((ny2, nx2))
+        P = np.zeros((6, ny2, nx2))
+        for n in range(n_steps - 1, -1, -1):
+            for iy in range(1, ny2 - 1):
+                for ix in range(1, nx2 - 1):
+                    f = F[n, iy, ix]
+                    lc = l0[iy, ix]
+                    P[0, iy, ix] += lc * f
+                    P[1, iy, ix] += l0[iy, ix + 1] * f
+                    P[2, iy, ix] += l0[iy, ix - 1] * f
+                    P[3, iy, ix] += l0[iy + 1, ix] * f
+                    P[4, iy, ix] += l0[iy - 1, ix] * f
+                    P[5, iy, ix] += m0[iy, ix] * f
+                    l1[iy, ix] = (a[iy, ix] * lc + cW[iy, ix + 1] * l0[iy, ix + 1] + cE[iy, ix - 1] * l0[iy, ix - 1]
+                                  + cS[iy + 1, ix] * l0[iy + 1, ix] + cN[iy - 1, ix] * l0[iy - 1, ix]
+                                  + kh[iy, ix] * m0[iy, ix] + gk[iy, ix])
+                    m1[iy, ix] = kf[iy, ix] * lc + (1.0 - kf[iy, ix]) * m0[iy, ix]
+            l0, l1 = l1, l0
+            m0, m1 = m1, m0
+        return P
+else:  # pragma: no cover
+    _forward_store_nb = _forward_store_py
+    _backward_nb = _backward_py
+
+
+# ------------------------------------------------------------------------------------
+# the adjoint
+# ------------------------------------------------------------------------------------
+class SortieAdjoint:
+    """Visits of one sortie and the gradient of a scalar of them, for one macro model.
+
+    ``model`` is a :class:`hive_supervisor.macro.MacroModel` with the Euler integrator
+    (any scheme; ``"fine"`` is supported on its internal grid, at a fixed sub-step count).
+    """
+
+    def __init__(self, model, n_robots: int, *, shared_k_hov: bool = True, backend: str = "auto",
+                 fd_steps: dict | None = None):
+        if getattr(model, "integrator", "euler") != "euler":
+            raise ValueError("SortieAdjoint: the adjoint is of the explicit-Euler recursion "
+                             "(model.integrator must be 'euler')")
+        self.model = model
+        self.layout = model.layout
+        self.n_robots = int(n_robots)
+        self.shared_k_hov = bool(shared_k_hov)
+        self.backend = backend
+        if backend == "auto":
+            self.backend = "numba" if _nb is not None else "numpy"
+        # central-difference steps for the rate build (v, D, k_hov enter linearly: any step is exact)
+        self.fd_steps = {"v": 1e-3, "D": 1e-3, "k_hov": 1e-3, "x_B": 1e-4, "y_B": 1e-4}
+        if fd_steps:
+            self.fd_steps.update(fd_steps)
+        q = self.layout.num_rows
+        self.names = continuous_names(q, self.shared_k_hov)
+
+    # -------------------------------------------------------------------------------
+    def _kernels(self):
+        if self.backend == "numba":
+            return _forward_store_nb, _backward_nb
+        return _forward_store_py, _backward_py
+
+    def _setup(self, params):
+        m = self.model
+        p = params.for_rows(self.layout.num_rows)
+        st = m.stencil(p)
+        nsub = m.substeps(p)
+        dt = m.dt / nsub
+        n_steps = m._n_steps_sortie * nsub
+        coeffs = m._euler_coeffs(st, dt)
+        fly0 = np.pad(m.initial_fly(self.n_robots).reshape(m.ny, m.nx), 1)
+        return p, st, dt, n_steps, coeffs, fly0
+
+    def visits(self, params: SortieParams) -> np.ndarray:
+        """Visits (M,) of one sortie by this module's own forward pass (equals
+        ``model.sortie_visits`` to rounding; used to check the two agree)."""
+        fwd, _ = self._kernels()
+        p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
+        F, acc = fwd(*coeffs, fly0, n_steps)
+        m = self.model
+        acc = np.ascontiguousarray(acc[1:-1, 1:-1]).reshape(-1)
+        return m._aggregate(dt * st.k_hov * acc)
+
+    def _dstencil(self, p: SortieParams):
+        """Central-difference derivatives of the rate build wrt the continuous params:
+        list of (d_rates (4, m), d_loss (m,), d_khov (m,)) in :attr:`names` order."""
+        m = self.model
+        x0 = continuous_vector(p, self.shared_k_hov)
+        q = self.layout.num_rows
+        keys = ["v", "D"] + ["k_hov"] * (x0.size - 4) + ["x_B", "y_B"]
+        out = []
+        for k, key in enumerate(keys):
+            h = self.fd_steps[key]
+            xp = x0.copy()
+            xm = x0.copy()
+            xp[k] += h
+            xm[k] -= h
+            sp_ = m.stencil(params_from_continuous(xp, p.switch_row, q))
+            sm_ = m.stencil(params_from_continuous(xm, p.switch_row, q))
+            out.append(((sp_.rates - sm_.rates) / (2 * h), (sp_.loss - sm_.loss) / (2 * h),
+                        (sp_.k_hov - sm_.k_hov) / (2 * h)))
+        return out
+
+    def forward(self, params: SortieParams):
+        """Forward pass: ``(visits (M,), state)``; ``state`` feeds :meth:`backward`."""
+        fwd, _ = self._kernels()
+        m = self.model
+        p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
+        F, acc_pad = fwd(*coeffs, fly0, n_steps)
+        acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
+        visits = m._aggregate(dt * st.k_hov * acc)
+        return visits, (p, st, dt, coeffs, F, acc)
+
+    def backward(self, state, dL_dV) -> np.ndarray:
+        """Gradient of ``L = sum_i dL_dV[i] V_i`` wrt the continuous parameters
+        (:attr:`names` order), from the ``state`` of :meth:`forward`."""
+        _, bwd = self._kernels()
+        m = self.model
+        p, st, dt, coeffs, F, acc = state
+        a, cW, cE, cS, cN, kf, kh = coeffs
+        g = np.asarray(dL_dV, dtype=float).reshape(-1)
+        g_int = g[m._parent] if m.refine > 1 else g
+        g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
+        P = bwd(a, cW, cE, cS, cN, kf, kh, F, np.ascontiguousarray(kh * g_pad))
+        cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
+        S0, SE, SW, SN, SS, SH = (cut(P[k]) for k in range(6))
+        # sensitivities to the stencil entries: rate i->j moves dt*rate*fly_n[i] from i to j
+        dr = dt * (np.stack([SE, SW, SN, SS]) - S0[None, :])   # stencil order E, W, N, S
+        dloss = -dt * S0
+        dkh = dt * (SH - S0) + dt * g_int * acc
+        return np.array([float((dr * d_r).sum() + dloss @ d_l + dkh @ d_k)
+                         for d_r, d_l, d_k in self._dstencil(p)])
+
+    def value_and_grad(self, params: SortieParams, dL_dV) -> tuple:
+        """``(V, dL/dx)``: the visits (M,) of the sortie and the gradient of
+        ``L = sum_i dL_dV[i] V_i`` (the vector-Jacobian product ``dL_dV^T dV/dx``)
+        with respect to the continuous parameters ``x`` (:attr:`names` order)."""
+        visits, state = self.forward(params)
+        return visits, self.backward(state, dL_dV)
+
+
+# ------------------------------------------------------------------------------------
+# smooth surrogates of the metrics (value and dValue/dV)
+# ------------------------------------------------------------------------------------
+def surrogate(name: str, visits, target, *, width: float = 5.0):
+    """Smooth stand-in for metric ``name`` on one visit map: ``(value, d value / d visits)``.
+
+    * ``f1``: ``mean(1 - w*softplus((t - V)/(w)) / t)`` with ``w = width`` (visits) --
+      ``min(V/t, 1)`` smoothed over ``width`` visits;
+    * ``f2``: ``mean(sigmoid((V - t)/width))``;
+    * ``f3``: ``-sum(sqrt((V - t)^2 + width^2) - width)``.
+
+    Cells with ``target == 0`` (no flowers) do not count. ``width -> 0`` recovers the metric.
+    """
+    v = np.asarray(visits, dtype=float)
+    t = np.asarray(target, dtype=float)
+    mask = t > 0
+    mf = int(mask.sum())
+    grad = np.zeros_like(v)
+    vv, tt = v[mask], t[mask]
+    w = float(width)
+    if name == "f1":
+        z = (tt - vv) / w
+        sp_ = np.logaddexp(0.0, z)
+        val = float(np.mean(1.0 - w * sp_ / tt))
+        sig = 0.5 * (1.0 + np.tanh(0.5 * z))
+        grad[mask] = sig / tt / mf
+    elif name == "f2":
+        z = (vv - tt) / w
+        sig = 0.5 * (1.0 + np.tanh(0.5 * z))
+        val = float(np.mean(sig))
+        grad[mask] = sig * (1.0 - sig) / w / mf
+    elif name == "f3":
+        d = vv - tt
+        r = np.sqrt(d * d + w * w)
+        val = float(-np.sum(r - w))
+        grad[mask] = -d / r
+    else:
+        raise ValueError(f"metric: expected f1, f2 or f3, got {name!r}")
+    return val, grad

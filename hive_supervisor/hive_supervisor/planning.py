@@ -1,0 +1,73 @@
+"""One factory for the hive's strategy, used by ``pollinate optimize`` and the ROS 2 hive node.
+
+``build_strategy(scenario, ...)`` wires a :class:`hive_supervisor.optimize.Planner`
+(the optimiser and its macro model), an optional
+:class:`hive_supervisor.wind_estimation.DriftEstimator` and the macro predictor into
+a :class:`hive_supervisor.strategy.SortieStrategy`. Everything it builds is
+deterministic for a given ``seed``: the same arguments give the same parameters
+in process and over ROS 2.
+"""
+
+from __future__ import annotations
+
+from .optimize import DEFAULT_BUDGET, OPTIMIZERS, Planner
+from .strategy import HORIZONS, MODES, SortieStrategy
+from .wind_estimation import DriftEstimator
+
+__all__ = ["OPTIMIZERS", "DEFAULT_BUDGET", "build_strategy", "build_planner"]
+
+DEFAULT_OPTIMIZER = "adjoint"
+
+
+def build_planner(scenario, *, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0, scheme="paper",
+                  accounting="cumulative", robots=None, optimizer_options=None, progress=None) -> Planner:
+    """The planner alone (see :class:`hive_supervisor.optimize.Planner`)."""
+    if isinstance(optimizer, str) and optimizer not in OPTIMIZERS:
+        raise ValueError(f"optimizer: expected one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
+    return Planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme, accounting=accounting,
+                   robots=robots, optimizer_options=optimizer_options, progress=progress)
+
+
+def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0,
+                   wind_estimation=False, scheme="paper", accounting="cumulative", horizon="single",
+                   robots=None, optimizer_options=None, estimator_scheme=None, progress=None) -> SortieStrategy:
+    """A :class:`SortieStrategy` for ``scenario``.
+
+    Parameters
+    ----------
+    strategy : "open" | "closed"
+        Default ``scenario.objective.strategy``.
+    optimizer : one of :data:`OPTIMIZERS` (default ``"adjoint"``; ``"metropolis"`` is the paper's).
+    budget : macro evaluations per plan (default :data:`DEFAULT_BUDGET` of the optimiser).
+    seed : int
+        The optimiser's seed (the plan before sortie ``j`` uses the stream
+        ``SeedSequence(seed, spawn_key=(j,))``).
+    wind_estimation : bool
+        Closed loop only: fit a drift to the uploads before each sortie and plan with it.
+    scheme, accounting : macro scheme of the planner; multi-sortie accounting.
+    horizon : "single" (the paper: optimise the next sortie alone) | "remaining".
+    robots : swarm size N (default the scenario's).
+    estimator_scheme : macro scheme of the wind fit (default: the planner's ``scheme``).
+    progress : optional callable(evaluations, best_f) for progress display.
+    """
+    mode = strategy or scenario.objective.strategy
+    if mode not in MODES:
+        raise ValueError(f"strategy: expected one of {', '.join(MODES)}, got {mode!r}")
+    if horizon not in HORIZONS:
+        raise ValueError(f"horizon: expected one of {', '.join(HORIZONS)}, got {horizon!r}")
+    planner = build_planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme,
+                            accounting=accounting, robots=robots, optimizer_options=optimizer_options,
+                            progress=progress)
+    estimator = None
+    if wind_estimation:
+        if mode != "closed":
+            raise ValueError("wind_estimation: only meaningful with the closed-loop strategy")
+        estimator = DriftEstimator(scenario, scheme=estimator_scheme or scheme, robots=planner.robots)
+    strat = SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
+                           predictor=planner.predict)
+    strat.settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget,
+                      "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
+                      "estimator_scheme": (estimator_scheme or scheme) if wind_estimation else None,
+                      "accounting": accounting, "horizon": horizon, "robots": planner.robots,
+                      "metric": planner.metric}
+    return strat

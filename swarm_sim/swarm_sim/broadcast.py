@@ -1,0 +1,196 @@
+"""The hive's per-sortie broadcast as the swarm sees it (pure, no ROS).
+
+:class:`Broadcast` is the ROS-free form of a ``bee_interfaces/SortieBroadcast``
+message (same field names; the motion parameters gathered in a
+:class:`bee_agent.params.SortieParams`). :func:`validate_broadcast` checks one
+against the field layout the shard got from field_world and raises
+:class:`BroadcastRejected` naming the offending message field:
+
+* ``hover_rate_per_row``: one rate per plant row (length Q of the layout), finite,
+  ``>= 0``, ``k_hov * time_step <= 1``;
+* ``switch_row``: ``1 <= r_v <= Q``;
+* ``speed``, ``diffusion``: finite, ``>= 0``; ``beacon_x``, ``beacon_y``: finite;
+* ``robot_count > 0``; ``time_step > 0``; ``sortie_duration >= time_step`` and a whole
+  number of time steps; ``k_fly > 0`` with ``k_fly * time_step <= 1``;
+* ``sortie_count >= 1`` and ``1 <= sortie_index <= sortie_count``;
+* ``shard_count`` equal to the shard's own (and ``shard_index`` of the shard inside it);
+* ``experiment_id`` non-empty and, when the shard is bound to one, equal to it.
+
+:class:`BroadcastTracker` decides what a shard does with each valid broadcast: it
+follows one experiment (the configured id, or the first one it sees) and flies each
+sortie index once, in increasing order; a repeated sortie index (DDS redelivery, a
+late-joiner's latched copy) or an older one is ignored with a reason, and changes
+no state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bee_agent.params import ParamsError, SortieParams
+
+FLY = "fly"
+IGNORE = "ignore"
+
+
+class BroadcastRejected(ValueError):
+    """A broadcast the shard refuses; ``field`` is the message field at fault."""
+
+    def __init__(self, field_name: str, reason: str):
+        super().__init__(f"{field_name}: {reason}")
+        self.field = field_name
+        self.reason = reason
+
+
+@dataclass(frozen=True, eq=False)
+class Broadcast:
+    """ROS-free form of one ``SortieBroadcast`` (stamp left out)."""
+
+    experiment_id: str
+    sortie_index: int
+    sortie_count: int
+    robot_count: int
+    shard_count: int
+    sortie_duration: float
+    time_step: float
+    k_fly: float
+    speed: float
+    diffusion: float
+    hover_rate_per_row: np.ndarray
+    beacon_x: float
+    beacon_y: float
+    switch_row: int
+    seed: int
+
+    @classmethod
+    def from_params(cls, params: SortieParams, *, experiment_id: str, sortie_index: int, sortie_count: int,
+                    robot_count: int, shard_count: int, sortie_duration: float, time_step: float,
+                    k_fly: float, seed: int) -> "Broadcast":
+        """The broadcast the hive sends for ``params`` (hive side)."""
+        return cls(str(experiment_id), int(sortie_index), int(sortie_count), int(robot_count), int(shard_count),
+                   float(sortie_duration), float(time_step), float(k_fly), float(params.speed),
+                   float(params.diffusion), np.array(params.hover_rate_per_row, dtype=float),
+                   float(params.beacon_x), float(params.beacon_y), int(params.switch_row), int(seed))
+
+    def params(self) -> SortieParams:
+        """The motion parameters as :class:`SortieParams` (assumes a validated broadcast)."""
+        return SortieParams(self.speed, self.diffusion, np.asarray(self.hover_rate_per_row, dtype=float),
+                            self.beacon_x, self.beacon_y, self.switch_row)
+
+    def same_content(self, other: "Broadcast") -> bool:
+        a, b = self.__dict__, other.__dict__
+        for key in a:
+            if key == "hover_rate_per_row":
+                if not np.array_equal(np.asarray(a[key]), np.asarray(b[key])):
+                    return False
+            elif a[key] != b[key]:
+                return False
+        return True
+
+
+def _finite(value, name, *, nonneg=False, positive=False):
+    x = float(value)
+    if not math.isfinite(x):
+        raise BroadcastRejected(name, f"must be finite, got {x}")
+    if nonneg and x < 0:
+        raise BroadcastRejected(name, f"must be >= 0, got {x}")
+    if positive and x <= 0:
+        raise BroadcastRejected(name, f"must be > 0, got {x}")
+    return x
+
+
+def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, shard_count: int | None = None,
+                       experiment_id: str | None = None) -> SortieParams:
+    """Check ``b`` against ``layout`` (a :class:`field_world.layout.FieldLayout`) and
+    the shard's own ``shard_index``/``shard_count``/bound ``experiment_id``.
+
+    Returns the motion parameters; raises :class:`BroadcastRejected` on the first
+    problem, naming the message field."""
+    if not isinstance(b.experiment_id, str) or not b.experiment_id:
+        raise BroadcastRejected("experiment_id", "must be a non-empty string")
+    if experiment_id and b.experiment_id != experiment_id:
+        raise BroadcastRejected("experiment_id", f"unknown experiment {b.experiment_id!r} "
+                                                 f"(this shard follows {experiment_id!r})")
+    if int(b.sortie_count) < 1:
+        raise BroadcastRejected("sortie_count", f"must be >= 1, got {b.sortie_count}")
+    if not 1 <= int(b.sortie_index) <= int(b.sortie_count):
+        raise BroadcastRejected("sortie_index", f"{b.sortie_index} outside 1..{b.sortie_count}")
+    if int(b.robot_count) < 1:
+        raise BroadcastRejected("robot_count", f"must be > 0, got {b.robot_count}")
+    if int(b.shard_count) < 1:
+        raise BroadcastRejected("shard_count", f"must be >= 1, got {b.shard_count}")
+    if shard_count is not None and int(b.shard_count) != int(shard_count):
+        raise BroadcastRejected("shard_count", f"broadcast says {b.shard_count} shards, this shard is one of "
+                                               f"{shard_count}")
+    if shard_index is not None and not 0 <= int(shard_index) < int(b.shard_count):
+        raise BroadcastRejected("shard_count", f"this shard's index {shard_index} is outside 0..{b.shard_count - 1}")
+    dt = _finite(b.time_step, "time_step", positive=True)
+    ts = _finite(b.sortie_duration, "sortie_duration", positive=True)
+    if ts < dt:
+        raise BroadcastRejected("sortie_duration", f"{ts} is shorter than one time step {dt}")
+    steps = round(ts / dt)
+    if abs(steps * dt - ts) > 1e-9 * ts:
+        raise BroadcastRejected("sortie_duration", f"{ts} is not a whole number of time steps {dt}")
+    k_fly = _finite(b.k_fly, "k_fly", positive=True)
+    if k_fly * dt > 1:
+        raise BroadcastRejected("k_fly", f"k_fly*time_step = {k_fly * dt} exceeds 1 (not a probability)")
+    _finite(b.speed, "speed", nonneg=True)
+    _finite(b.diffusion, "diffusion", nonneg=True)
+    _finite(b.beacon_x, "beacon_x")
+    _finite(b.beacon_y, "beacon_y")
+    k = np.asarray(b.hover_rate_per_row, dtype=float).reshape(-1)
+    q = int(layout.num_rows)
+    if k.size != q:
+        raise BroadcastRejected("hover_rate_per_row", f"expected {q} rates (one per row, Q), got {k.size}")
+    if not np.all(np.isfinite(k)):
+        raise BroadcastRejected("hover_rate_per_row", "contains NaN or infinite rates")
+    if np.any(k < 0):
+        raise BroadcastRejected("hover_rate_per_row", f"contains negative rates (min {float(k.min())})")
+    if np.any(k * dt > 1):
+        raise BroadcastRejected("hover_rate_per_row", f"k_hov*time_step exceeds 1 (max rate {float(k.max())})")
+    if not 1 <= int(b.switch_row) <= q:
+        raise BroadcastRejected("switch_row", f"r_v={b.switch_row} outside 1..{q} (the rows)")
+    if int(b.seed) < 0:
+        raise BroadcastRejected("seed", f"must be >= 0, got {b.seed}")
+    try:
+        params = b.params()
+        params.check(num_rows=q, dt=dt)
+    except ParamsError as exc:   # pragma: no cover - the checks above come first
+        raise BroadcastRejected("hover_rate_per_row", str(exc)) from None
+    return params
+
+
+class BroadcastTracker:
+    """Which broadcasts a shard flies (see the module docstring).
+
+    ``decide(b)`` validates ``b`` (raising :class:`BroadcastRejected`) and returns
+    ``("fly", params)`` for a new sortie of the followed experiment or
+    ``("ignore", reason)`` for a duplicate or stale sortie index. State changes only
+    on ``"fly"``."""
+
+    def __init__(self, layout, *, shard_index: int, shard_count: int, experiment_id: str = ""):
+        self.layout = layout
+        self.shard_index = int(shard_index)
+        self.shard_count = int(shard_count)
+        self.bound_experiment = str(experiment_id or "")
+        self.experiment_id = self.bound_experiment   # followed experiment ("" until the first broadcast)
+        self.last_sortie = 0
+        self.last: Broadcast | None = None
+
+    def decide(self, b: Broadcast):
+        params = validate_broadcast(b, self.layout, shard_index=self.shard_index, shard_count=self.shard_count,
+                                    experiment_id=self.experiment_id or None)
+        j = int(b.sortie_index)
+        if j == self.last_sortie and self.last is not None:
+            if self.last.same_content(b):
+                return IGNORE, f"sortie_index: duplicate broadcast of sortie {j} (already flown)"
+            return IGNORE, f"sortie_index: sortie {j} was already flown with other parameters (duplicate index)"
+        if j < self.last_sortie:
+            return IGNORE, f"sortie_index: stale broadcast of sortie {j} (last flown {self.last_sortie})"
+        self.experiment_id = b.experiment_id
+        self.last_sortie = j
+        self.last = b
+        return FLY, params

@@ -1,0 +1,332 @@
+"""Micro-continuous model of Section III-A: every robot simulated, vectorised over robots.
+
+Model
+-----
+Each sortie, ``N`` robots start **flying**, uniformly at random inside the hive
+rectangle ``layout.hive``. Time advances in ``S = round(t_s / dt)`` steps of ``dt``;
+in every step, in this order:
+
+1. **Move** (eq. 2, Ito-Taylor / Euler-Maruyama). Every flying robot moves by
+
+   .. math:: \\mathbf q_i(t+\\Delta t) - \\mathbf q_i(t)
+             = (\\mathbf v(\\mathbf q_i(t)) + \\mathbf v_w)\\,\\Delta t
+               + (2 D \\Delta t)^{1/2}\\,\\mathbf Z(t)                      \\qquad (2)
+
+   with ``v`` the velocity field of eq. (1) (:func:`bee_agent.velocity.velocity_field`:
+   radial from the beacon ``q_B`` at speed ``v`` west of ``x_{r_v}``, due east beyond),
+   ``v_w`` the wind of Section V-C (micro model only) and ``Z`` two independent
+   standard normals. Hovering robots are stationary.
+2. **Hover test.** A robot flying (after the move) in a flower cell of row ``j``
+   starts hovering with probability ``k_hov,j dt``; each start is one visit in that
+   cell (reaction (8)). Membership is cell based (``layout.row_of_cell``), as in the
+   macro model. Outside the domain nobody hovers.
+3. **Resume test.** A robot hovering since before this step resumes flying with
+   probability ``k_fly dt`` (reaction (9)). A robot that started hovering in step 2
+   is not tested in the same step; a robot that resumes moves from the next step on.
+
+(See :mod:`bee_agent.controller`; the order "move, hover, resume" is the one of the
+project's model notes.)
+
+Boundary: ``"unbounded"`` (the paper: the environment is unbounded; a robot outside
+the domain cannot visit flowers but keeps flying and may diffuse back) or
+``"absorbing"`` (a robot that ends a move outside the domain is lost for the rest of
+the sortie, like the boundary reactions (4) of the macro model).
+
+Reproducibility
+---------------
+The random stream of one (sortie, run, shard) is ``Generator(PCG64(SeedSequence(
+entropy=seed, spawn_key=(sortie_index, run_index, shard_index))))``
+(:func:`sortie_seed_sequence`). Random numbers are consumed in a fixed order:
+
+* ``rng.random((n, 2))`` for the start positions (x then y per robot);
+* per step: ``rng.standard_normal((n_fly, 2))`` for the flying robots (x then y per
+  robot), then one ``rng.random()`` per flying robot in a cell with ``k_hov > 0``,
+  then one per hovering robot -- each time in the order of the flying / hovering
+  lists that :func:`bee_agent.controller.controller_step` maintains (initially every
+  robot flying, in index order).
+
+The numba backend consumes the same numbers in the same order and evaluates the same
+floating-point expressions, so **both backends are bit-identical**, and a ROS node that
+calls :meth:`MicroModel.run_sortie` with the same arguments reproduces it exactly.
+
+Sharding: a swarm of ``N`` robots can be split into ``K`` shards (e.g. one simulator
+node each); shard ``k`` simulates :func:`shard_share` ``(N, k, K)`` robots from its own
+stream, and the visits of the shards add up. A sharded run is a different (equally
+valid) sample from an unsharded one with the same seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bee_agent.controller import (FLYING, HOVERING, LOST, STATE_DTYPE, controller_step,
+                                  hover_probability_per_cell, record_visits, resume_probability)
+from bee_agent.velocity import velocity_field
+
+BOUNDARIES = ("unbounded", "absorbing")
+BACKENDS = ("auto", "numpy", "numba")
+
+try:
+    from . import _micro_kernels as _kernels
+    HAVE_NUMBA = True
+except Exception:  # pragma: no cover - numba missing or broken
+    _kernels = None
+    HAVE_NUMBA = False
+
+
+_FAST_HYPOT = None
+
+
+def _fast_hypot() -> bool:
+    """Whether the kernel may use its own libm-identical hypot (checked once)."""
+    global _FAST_HYPOT
+    if _FAST_HYPOT is None:
+        _FAST_HYPOT = _kernels.hypot_matches_libm()
+    return _FAST_HYPOT
+
+
+# ---------------------------------------------------------------------------------------
+# seeds and shards
+# ---------------------------------------------------------------------------------------
+def sortie_seed_sequence(seed, sortie_index=1, run_index=0, shard_index=0) -> np.random.SeedSequence:
+    """``SeedSequence(entropy=seed, spawn_key=(sortie_index, run_index, shard_index))``.
+
+    Independent streams per sortie, run and shard of one experiment seed.
+    """
+    return np.random.SeedSequence(entropy=int(seed),
+                                  spawn_key=(int(sortie_index), int(run_index), int(shard_index)))
+
+
+def make_rng(seed, sortie_index=1, run_index=0, shard_index=0) -> np.random.Generator:
+    """The ``Generator(PCG64)`` of one (sortie, run, shard)."""
+    return np.random.Generator(np.random.PCG64(sortie_seed_sequence(seed, sortie_index, run_index, shard_index)))
+
+
+def shard_share(n_robots: int, shard_index: int, shard_count: int) -> int:
+    """Robots simulated by shard ``k`` of ``K``: ``N // K + (k < N % K)`` (they sum to N)."""
+    n, k, kk = int(n_robots), int(shard_index), int(shard_count)
+    if kk < 1 or not 0 <= k < kk:
+        raise ValueError(f"shard {k} of {kk}: need shard_count >= 1 and 0 <= shard_index < shard_count")
+    if n < 0:
+        raise ValueError(f"n_robots must be >= 0, got {n}")
+    return n // kk + (1 if k < n % kk else 0)
+
+
+# ---------------------------------------------------------------------------------------
+# results
+# ---------------------------------------------------------------------------------------
+@dataclass
+class SortieResult:
+    """Outcome of one simulated sortie (one shard).
+
+    ``visits`` (M,) float64 integer counts per cell; ``n_robots`` robots flown;
+    ``n_flying``/``n_hovering``/``n_lost`` their states at the end; ``steps`` and
+    ``t_simulated = steps * dt``. With ``return_positions=True`` also the start and end
+    positions and end states of every robot.
+    """
+
+    visits: np.ndarray
+    n_robots: int
+    n_flying: int
+    n_hovering: int
+    n_lost: int
+    steps: int
+    t_simulated: float
+    backend: str
+    sortie_index: int = 1
+    run_index: int = 0
+    shard_index: int = 0
+    shard_count: int = 1
+    x0: np.ndarray | None = field(default=None, repr=False)
+    y0: np.ndarray | None = field(default=None, repr=False)
+    x: np.ndarray | None = field(default=None, repr=False)
+    y: np.ndarray | None = field(default=None, repr=False)
+    state: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def total_visits(self) -> float:
+        return float(self.visits.sum())
+
+
+# ---------------------------------------------------------------------------------------
+# the model
+# ---------------------------------------------------------------------------------------
+class MicroModel:
+    """Micro-continuous model (Section III-A) on a :class:`field_world.FieldLayout`.
+
+    Parameters
+    ----------
+    layout : FieldLayout
+    k_fly : float
+        Resume rate ``k_fly`` (1/s); ``k_fly dt`` per step.
+    sortie_duration : float
+        ``t_s``; the sortie has ``round(t_s / dt)`` steps.
+    dt : float
+        Time step of eq. (2) and of the per-step decisions.
+    wind : (float, float)
+        ``v_w``, added to the velocity field (eq. 1) of every flying robot.
+    boundary : "unbounded" | "absorbing"
+    backend : "auto" | "numpy" | "numba"
+        ``numpy``: vectorised numpy (the reference). ``numba``: compiled loop over robots
+        with numpy's PCG64 and ziggurat inline (:mod:`swarm_sim._micro_kernels`).
+        ``auto``: ``numba`` if it imports, else ``numpy``. Both give bit-identical
+        results.
+    """
+
+    def __init__(self, layout, *, k_fly, sortie_duration, dt, wind=(0.0, 0.0),
+                 boundary="unbounded", backend="auto"):
+        if boundary not in BOUNDARIES:
+            raise ValueError(f"boundary: expected one of {BOUNDARIES}, got {boundary!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        if backend == "auto":
+            backend = "numba" if HAVE_NUMBA and _kernels.HAVE_TABLES else "numpy"
+        if backend == "numba" and not HAVE_NUMBA:
+            raise ValueError(f"backend {backend!r}: numba is not importable")
+        if backend == "numba" and not _kernels.HAVE_TABLES:
+            raise ValueError("backend 'numba': numba's copy of numpy's ziggurat tables was not found")
+        self.layout = layout
+        self.k_fly = float(k_fly)
+        self.dt = float(dt)
+        self.sortie_duration = float(sortie_duration)
+        if self.dt <= 0 or self.sortie_duration <= 0:
+            raise ValueError("dt and sortie_duration must be > 0")
+        self.steps = int(round(self.sortie_duration / self.dt))
+        self.p_resume = resume_probability(self.k_fly, self.dt)
+        w = (0.0, 0.0) if wind is None else wind
+        self.wind = (float(w[0]), float(w[1]))
+        self.boundary = boundary
+        self.backend = backend
+
+    @classmethod
+    def from_scenario(cls, scenario, **kw) -> "MicroModel":
+        """A model with the scenario's layout, k_fly, t_s, dt and wind (overridable)."""
+        args = dict(k_fly=scenario.swarm.k_fly, sortie_duration=scenario.swarm.sortie_duration,
+                    dt=scenario.swarm.dt, wind=scenario.wind or (0.0, 0.0))
+        args.update(kw)
+        return cls(scenario.layout, **args)
+
+    @property
+    def num_cells(self) -> int:
+        return self.layout.num_cells
+
+    # -----------------------------------------------------------------------------------
+    def simulate(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,
+                 shard_count=1, return_positions=False, steps=None) -> SortieResult:
+        """Simulate this shard's robots for one sortie and return a :class:`SortieResult`.
+
+        ``params`` is a :class:`bee_agent.params.SortieParams` (a shared ``k_hov`` is
+        expanded to every row). ``n_robots`` is the whole swarm's ``N``; this shard flies
+        :func:`shard_share` ``(N, shard_index, shard_count)`` of them. ``steps``
+        overrides the number of steps (default ``round(t_s / dt)``).
+        """
+        lay = self.layout
+        params = params.for_rows(lay.num_rows)
+        n = shard_share(n_robots, shard_index, shard_count)
+        n_steps = self.steps if steps is None else int(steps)
+        rng = make_rng(seed, sortie_index, run_index, shard_index)
+        table = hover_probability_per_cell(lay, params.hover_rate_per_row, self.dt)
+        switch_x = lay.switch_x(params.switch_row)
+        sigma = math.sqrt(2.0 * params.diffusion * self.dt)
+
+        # start: uniform in the hive rectangle, flying
+        u = rng.random((n, 2))
+        h = lay.hive
+        x = h.x_min + (h.x_max - h.x_min) * u[:, 0]
+        y = h.y_min + (h.y_max - h.y_min) * u[:, 1]
+        x0, y0 = (x.copy(), y.copy()) if return_positions else (None, None)
+        state = np.full(n, FLYING, dtype=STATE_DTYPE)
+        cell = lay.cell_index(x, y).astype(np.int64)
+        visits = np.zeros(lay.num_cells)
+        absorbing = self.boundary == "absorbing"
+        if absorbing:
+            state[cell < 0] = LOST
+        flying = np.flatnonzero(state == FLYING).astype(np.int64)   # the flying list
+        hovering = np.zeros(0, dtype=np.int64)                         # the hovering list
+
+        if self.backend == "numpy":
+            self._run_numpy(rng, x, y, state, flying, hovering, visits, n_steps, sigma, params,
+                            switch_x, table, absorbing)
+        else:
+            fly_buf = np.zeros(n, dtype=np.int64)
+            fly_buf[:flying.size] = flying
+            hov_buf = np.zeros(n, dtype=np.int64)
+            counts = np.array([flying.size, 0], dtype=np.int64)
+            st = _kernels.pcg64_state_to_array(rng.bit_generator)
+            _kernels.sortie_kernel(
+                st, x, y, state, cell, fly_buf, hov_buf, counts, np.zeros(n, dtype=np.int64), visits,
+                n_steps, self.dt, sigma, float(params.speed), float(params.beacon_x),
+                float(params.beacon_y), float(switch_x), self.wind[0], self.wind[1],
+                float(lay.origin[0]), float(lay.origin[1]), float(lay.cell_size), int(lay.nx),
+                int(lay.ny), table, self.p_resume, absorbing, _fast_hypot())
+            _kernels.pcg64_state_from_array(rng.bit_generator, st)
+
+        res = SortieResult(
+            visits=visits, n_robots=n,
+            n_flying=int(np.count_nonzero(state == FLYING)),
+            n_hovering=int(np.count_nonzero(state == HOVERING)),
+            n_lost=int(np.count_nonzero(state == LOST)),
+            steps=n_steps, t_simulated=n_steps * self.dt, backend=self.backend,
+            sortie_index=int(sortie_index), run_index=int(run_index),
+            shard_index=int(shard_index), shard_count=int(shard_count))
+        if return_positions:
+            res.x0, res.y0, res.x, res.y, res.state = x0, y0, x, y, state
+        return res
+
+    def _run_numpy(self, rng, x, y, state, flying, hovering, visits, n_steps, sigma, params, switch_x,
+                   table, absorbing):
+        """The time loop, vectorised over robots (the reference implementation)."""
+        lay = self.layout
+        dt = self.dt
+        speed = params.speed
+        beacon = params.beacon_xy
+        wind = self.wind
+        p_resume = self.p_resume
+        for _ in range(n_steps):
+            # (1) move the flying robots, eq. (2), in flying-list order
+            xf = x[flying]
+            yf = y[flying]
+            z = rng.standard_normal((flying.size, 2))
+            vx, vy = velocity_field(xf, yf, speed=speed, beacon_xy=beacon, switch_x=switch_x, wind=wind)
+            xf = xf + (vx * dt + sigma * z[:, 0])
+            yf = yf + (vy * dt + sigma * z[:, 1])
+            x[flying] = xf
+            y[flying] = yf
+            c = lay.cell_index(xf, yf)
+            if absorbing:
+                out = c < 0
+                if out.any():
+                    state[flying[out]] = LOST
+                    flying = flying[~out]
+                    c = c[~out]
+            # (2) hover test, (3) resume test, then the lists are rebuilt
+            flying, hovering, starter_cells = controller_step(rng, flying, hovering, c, table, p_resume,
+                                                              state=state)
+            record_visits(visits, starter_cells)
+
+    # -----------------------------------------------------------------------------------
+    def run_sortie(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,
+                   shard_count=1) -> np.ndarray:
+        """Visits per cell, (M,) float64 of integer counts, of this shard's robots."""
+        return self.simulate(params, n_robots, seed=seed, sortie_index=sortie_index, run_index=run_index,
+                             shard_index=shard_index, shard_count=shard_count).visits
+
+    def run_sortie_sharded(self, params, n_robots, *, seed, sortie_index=1, shard_count=1,
+                           run_index=0) -> np.ndarray:
+        """Sum of :meth:`run_sortie` over shards ``0 .. shard_count-1`` (what the hive
+        receives from ``shard_count`` simulator nodes)."""
+        total = np.zeros(self.num_cells)
+        for k in range(int(shard_count)):
+            total += self.run_sortie(params, n_robots, seed=seed, sortie_index=sortie_index,
+                                     run_index=run_index, shard_index=k, shard_count=shard_count)
+        return total
+
+    def run_many(self, params, n_robots, runs, *, seed, sortie_index=1) -> np.ndarray:
+        """``runs`` independent sorties (``run_index = 0 .. runs-1``), shape (runs, M)."""
+        out = np.empty((int(runs), self.num_cells))
+        for r in range(int(runs)):
+            out[r] = self.run_sortie(params, n_robots, seed=seed, sortie_index=sortie_index, run_index=r)
+        return out

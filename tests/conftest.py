@@ -1,0 +1,57 @@
+"""Shared pytest set-up for the whole suite.
+
+Environment (applied at import time, before any test imports rclpy):
+- ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST always: DDS discovery must never leave this machine.
+- ROS_DOMAIN_ID: a default for this pytest process (tests that start nodes should still take
+  their own from the ``ros_domain_id`` fixture).
+- ROS_LOG_DIR: a scratch dir instead of ~/.ros/log.
+- AMENT_PREFIX_PATH: includes the venv prefix (sys.prefix), where bee_interfaces is installed.
+
+Fixtures:
+- ``ros_domain_id``: a ROS domain id in 40..99 unique within this process (pid + counter).
+- ``ros_context``: an initialised ``rclpy.Context`` on that domain, shut down afterwards.
+"""
+import itertools
+import os
+import sys
+import tempfile
+
+import pytest
+
+DOMAIN_MIN, DOMAIN_MAX = 40, 99  # tests use domains in this range only
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; the range above rules
+os.environ.setdefault(
+    "ROS_LOG_DIR", os.path.join(tempfile.gettempdir(), f"bee-swarm-ros-log-{os.getuid()}"))
+_prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+if sys.prefix not in _prefixes:
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix] + _prefixes)
+
+_span = DOMAIN_MAX - DOMAIN_MIN + 1
+_counter = itertools.count(os.getpid() % _span)
+os.environ.setdefault("ROS_DOMAIN_ID", str(DOMAIN_MIN + next(_counter) % _span))
+
+
+def allocate_domain_id():
+    """A domain id in [DOMAIN_MIN, DOMAIN_MAX], different for each call in this process
+    (cycling after 60 calls); the start is offset by the pid so that two pytest processes
+    running at once are unlikely to share a domain."""
+    return DOMAIN_MIN + next(_counter) % _span
+
+
+@pytest.fixture
+def ros_domain_id():
+    return allocate_domain_id()
+
+
+@pytest.fixture
+def ros_context(ros_domain_id):
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    try:
+        yield ctx
+    finally:
+        ctx.try_shutdown()

@@ -1,0 +1,245 @@
+"""The workspace is a real ROS 2 workspace: every package.xml parses (format 3), names the
+right build type, and declares as a dependency every package its Python code imports; the
+setup.py files ship the files ROS tooling needs; the venv has them installed."""
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+catkin_pkg_package = pytest.importorskip("catkin_pkg.package")
+
+REPO = Path(__file__).resolve().parents[1]
+PY_PACKAGES = ["field_world", "bee_agent", "swarm_sim", "hive_supervisor"]
+ALL_PACKAGES = ["bee_interfaces"] + PY_PACKAGES
+
+# Python import name -> rosdep key / ROS package name
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "tqdm": "python3-tqdm",
+    "numba": "python3-numba",
+    "rclpy": "rclpy",
+    "nav_msgs": "nav_msgs",
+    "std_msgs": "std_msgs",
+    "geometry_msgs": "geometry_msgs",
+    "builtin_interfaces": "builtin_interfaces",
+    "bee_interfaces": "bee_interfaces",
+    "field_world": "field_world",
+    "bee_agent": "bee_agent",
+    "swarm_sim": "swarm_sim",
+    "hive_supervisor": "hive_supervisor",
+}
+OPTIONAL_EXCEPTIONS = {"ImportError", "ModuleNotFoundError", "Exception", "BaseException"}
+
+
+def parse(pkg):
+    return catkin_pkg_package.parse_package(str(REPO / pkg / "package.xml"))
+
+
+def _handles_import_error(handler):
+    if handler.type is None:  # bare except
+        return True
+    types = handler.type.elts if isinstance(handler.type, ast.Tuple) else [handler.type]
+    return any(isinstance(t, ast.Name) and t.id in OPTIONAL_EXCEPTIONS for t in types)
+
+
+class _ImportCollector(ast.NodeVisitor):
+    """Modules imported anywhere in one file, split into required and optional (inside
+    ``try: ... except ImportError:``). Names are absolute dotted module names; relative
+    imports are resolved against ``module`` (the file's own dotted name)."""
+
+    def __init__(self, module="", is_package=False):
+        self.required, self.optional = set(), set()
+        self.eager = set()  # required and at module level (not inside a function)
+        self._optional_depth = 0
+        self._function_depth = 0
+        parts = module.split(".") if module else []
+        self._package = parts if is_package else parts[:-1]
+
+    def visit_Try(self, node):
+        optional = any(_handles_import_error(h) for h in node.handlers)
+        self._optional_depth += optional
+        for stmt in node.body:
+            self.visit(stmt)
+        self._optional_depth -= optional
+        for part in node.handlers + node.orelse + node.finalbody:
+            self.visit(part)
+
+    visit_TryStar = visit_Try
+
+    def visit_FunctionDef(self, node):
+        self._function_depth += 1
+        self.generic_visit(node)
+        self._function_depth -= 1
+
+    visit_AsyncFunctionDef = visit_FunctionDef
+
+    def _add(self, name):
+        (self.optional if self._optional_depth else self.required).add(name)
+        if not self._optional_depth and not self._function_depth:
+            self.eager.add(name)
+
+    def visit_Import(self, node):
+        for alias in node.names:
+            self._add(alias.name)
+
+    def visit_ImportFrom(self, node):
+        if node.level:
+            base = self._package[:len(self._package) - (node.level - 1)]
+            base = ".".join(base + ([node.module] if node.module else []))
+        else:
+            base = node.module
+        if not base:
+            return
+        self._add(base)
+        for alias in node.names:  # `from pkg import submodule`
+            self._add(base + "." + alias.name)
+
+
+def top(name):
+    return name.split(".")[0]
+
+
+def imports_of(pkg):
+    """(required, optional) top-level module names imported by the package's Python code.
+
+    An import inside ``try/except ImportError`` is optional, and so is every import of a
+    module of the package that the package probes that way and never imports eagerly at
+    module level (e.g. a numba kernel module probed by ``try: from . import _kernels``
+    and imported lazily inside the functions that use it)."""
+    root = REPO / pkg
+    files = {}
+    for path in sorted((root / pkg).rglob("*.py")):
+        rel = path.relative_to(root).with_suffix("")
+        is_pkg = rel.name == "__init__"
+        module = ".".join(rel.parts[:-1] if is_pkg else rel.parts)
+        c = _ImportCollector(module, is_pkg)
+        c.visit(ast.parse(path.read_text(), filename=str(path)))
+        files[module] = c
+    eager = set().union(*(c.eager for c in files.values())) if files else set()
+    probed = set().union(*(c.optional for c in files.values())) if files else set()
+    optional_modules = {m for m in files if m in probed and m not in eager and m != pkg}
+    required, optional = set(), set()
+    for module, c in files.items():
+        if module in optional_modules:
+            optional |= {top(n) for n in c.required | c.optional}
+        else:
+            required |= {top(n) for n in c.required}
+            optional |= {top(n) for n in c.optional}
+    return required, optional - required
+
+
+def run_deps(pkg):
+    p = parse(pkg)
+    return {d.name for d in p.exec_depends + p.run_depends + p.build_export_depends}
+
+
+@pytest.mark.parametrize("pkg", ALL_PACKAGES)
+def test_package_xml_parses(pkg):
+    p = parse(pkg)
+    p.validate()
+    assert p.name == pkg
+    assert p.package_format == 3
+    expected = "ament_cmake" if pkg == "bee_interfaces" else "ament_python"
+    assert p.get_build_type() == expected
+    assert p.maintainers and p.licenses and p.description.strip()
+
+
+def test_bee_interfaces_is_an_interface_package():
+    p = parse("bee_interfaces")
+    assert "rosidl_interface_packages" in [g.name for g in p.member_of_groups]
+    assert "rosidl_default_generators" in [d.name for d in p.buildtool_depends]
+    assert "rosidl_default_runtime" in [d.name for d in p.exec_depends]
+    assert "rosidl_generate_interfaces(" in (REPO / "bee_interfaces" / "CMakeLists.txt").read_text()
+
+
+@pytest.mark.parametrize("pkg", PY_PACKAGES)
+def test_imports_are_declared(pkg):
+    required, _optional = imports_of(pkg)
+    needed = {ROSDEP_KEYS[m] for m in required if m in ROSDEP_KEYS and m != pkg}
+    missing = needed - run_deps(pkg)
+    assert not missing, f"{pkg}/package.xml lacks exec dependencies {sorted(missing)}"
+
+
+def test_import_scan_treats_guarded_imports_as_optional():
+    tree = ast.parse(
+        "import numpy as np\n"
+        "from scipy import optimize\n"
+        "from . import _kernels\n"
+        "try:\n    import numba\nexcept ImportError:\n    numba = None\n"
+        "def f():\n    import yaml\n")
+    c = _ImportCollector("pkg.mod")
+    c.visit(tree)
+    assert {top(n) for n in c.required} == {"numpy", "scipy", "yaml", "pkg"}
+    assert "pkg._kernels" in c.required
+    assert c.optional == {"numba"}
+    assert "yaml" not in c.eager and "numpy" in c.eager
+
+
+@pytest.mark.parametrize("pkg", PY_PACKAGES)
+def test_setup_files(pkg):
+    setup_py = (REPO / pkg / "setup.py").read_text()
+    assert (REPO / pkg / "resource" / pkg).is_file()
+    assert (REPO / pkg / pkg / "__init__.py").is_file()
+    assert "share/ament_index/resource_index/packages" in setup_py
+    assert "package.xml" in setup_py
+    cfg = (REPO / pkg / "setup.cfg").read_text()
+    assert f"$base/lib/{pkg}" in cfg  # where `ros2 run` looks for executables
+
+
+EXECUTABLES = {
+    "field_world": ["field_world_node"],
+    "bee_agent": [],
+    "swarm_sim": ["swarm_sim_node"],
+    "hive_supervisor": ["hive_supervisor_node", "pollinate"],
+}
+
+
+@pytest.mark.parametrize("pkg", PY_PACKAGES)
+def test_installed_in_venv(pkg):
+    """scripts/setup_env.sh installed the package editable, with its entry points, ament
+    index marker and package.xml in the venv prefix."""
+    prefix = Path(sys.prefix)
+    if not (prefix / "share" / "ament_index").is_dir():
+        pytest.skip("not running from the project venv")
+    from importlib.metadata import entry_points
+
+    scripts = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
+    for exe in EXECUTABLES[pkg]:
+        assert (prefix / "bin" / exe).is_file(), exe
+        assert scripts[exe].split(":")[0].startswith(pkg + ".")
+    from ament_index_python.packages import get_package_share_directory
+
+    share = Path(get_package_share_directory(pkg))
+    assert (share / "package.xml").is_file()
+    if (REPO / pkg / "config").is_dir():
+        for f in (REPO / pkg / "config").glob("*.yaml"):
+            assert (share / "config" / f.name).is_file()
+
+
+@pytest.mark.parametrize("pkg", PY_PACKAGES)
+def test_yaml_data_ship_with_package(pkg, tmp_path):
+    """Every scenarios/*.yaml and data/**/*.yaml inside the Python package is picked up by
+    setup.py's package_data, so it ships in a non-editable (colcon / wheel) install too."""
+    src = REPO / pkg / pkg
+    wanted = {f.relative_to(src) for f in
+              list(src.glob("scenarios/*.yaml")) + list(src.glob("data/**/*.yaml"))}
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    subprocess.run([sys.executable, "setup.py", "-q", "build_py", "--build-lib", str(tmp_path)],
+                   cwd=REPO / pkg, env=env, check=True, capture_output=True, timeout=120)
+    built = {f.relative_to(tmp_path / pkg) for f in (tmp_path / pkg).rglob("*.yaml")}
+    assert wanted <= built, f"not shipped: {sorted(map(str, wanted - built))}"
+
+
+def test_ament_index_finds_bee_interfaces():
+    if not (Path(sys.prefix) / "share" / "bee_interfaces").is_dir():
+        pytest.skip("not running from the project venv")
+    from ament_index_python.packages import get_package_share_directory
+
+    assert os.path.samefile(get_package_share_directory("bee_interfaces"),
+                            Path(sys.prefix) / "share" / "bee_interfaces")

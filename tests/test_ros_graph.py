@@ -1,0 +1,201 @@
+"""ROS 2 graph tests in one process: the three nodes in one executor (own Context and
+domain id each) run a small closed-loop experiment to completion, and give exactly the
+answer of the in-process closed loop (hive_supervisor.offline)."""
+
+import json
+import os
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
+SEED = 11
+BUDGET = 60
+
+
+def spin_until(executor, predicate, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=0.02)
+    return predicate()
+
+
+def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", **hive_params):
+    import rclpy.executors
+    from rclpy.parameter import Parameter
+
+    from field_world.node import FieldWorldNode
+    from hive_supervisor.node import HiveSupervisorNode
+    from swarm_sim.node import SwarmSimNode
+
+    nodes = {"field": FieldWorldNode(context=ctx, parameter_overrides=[Parameter("scenario", value=SMALL)])}
+    for k in range(shards):
+        nodes[f"swarm_{k}"] = SwarmSimNode(context=ctx, node_name=f"swarm_sim_{k}", parameter_overrides=[
+            Parameter("shard_index", value=k), Parameter("shard_count", value=shards),
+            Parameter("wind_x", value=1.0), Parameter("wind_y", value=-2.0),
+            Parameter("backend", value=swarm_backend)])
+    if hive:
+        params = dict(scenario=SMALL, shard_count=shards, budget=BUDGET, seed=SEED, out_dir=str(tmp_path / "out"),
+                      sortie_timeout=30.0)
+        params.update(hive_params)
+        nodes["hive"] = HiveSupervisorNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    for n in nodes.values():
+        ex.add_node(n)
+    return ex, nodes
+
+
+def destroy(ex, nodes):
+    for n in nodes.values():
+        if hasattr(n, "stop"):
+            n.stop()
+        ex.remove_node(n)
+        n.destroy_node()
+    ex.shutdown(timeout_sec=1.0)
+
+
+def test_closed_loop_over_dds_equals_in_process(ros_context, tmp_path):
+    from field_world.scenario import load_scenario
+    from hive_supervisor.offline import run_closed_loop_in_process
+    from hive_supervisor.planning import build_strategy
+    from swarm_sim.micro import MicroModel
+
+    ex, nodes = make_graph(ros_context, tmp_path, shards=2)
+    hive = nodes["hive"]
+    status = []
+    from bee_interfaces.msg import HiveStatus
+    from hive_supervisor.node import STATUS_QOS, STATUS_TOPIC
+    watcher = __import__("rclpy").create_node("status_watcher", context=ros_context)
+    watcher.create_subscription(HiveStatus, STATUS_TOPIC, status.append, STATUS_QOS)
+    ex.add_node(watcher)
+    try:
+        t0 = time.monotonic()
+        assert spin_until(ex, hive.finished.is_set, 90), "the hive did not finish"
+        wall_dds = time.monotonic() - t0
+        assert hive.exit_code == 0
+        spin_until(ex, lambda: status and status[-1].state == "done", 5)
+        assert status[-1].state == "done" and status[-1].sortie_index == 2 and status[-1].sortie_count == 2
+        node_records = hive.strategy.records
+        node_metrics = hive.strategy.metrics_so_far()
+        hive_result = hive.result
+        assert status[-1].f1 == pytest.approx(node_metrics["f1"])
+        shard_uploads = {k: list(nodes[f"swarm_{k}"].flown) for k in range(2)}
+        assert hive.rejections == []
+    finally:
+        ex.remove_node(watcher)
+        watcher.destroy_node()
+        destroy(ex, nodes)
+
+    # the same closed loop without ROS
+    scenario = load_scenario(SMALL)
+    t0 = time.monotonic()
+    strategy = build_strategy(scenario, strategy="closed", budget=BUDGET, seed=SEED)
+    res = run_closed_loop_in_process(scenario, strategy, seed=SEED, shard_count=2)
+    wall_inproc = time.monotonic() - t0
+    print(f"closed loop: over DDS {wall_dds:.2f} s, in process {wall_inproc:.2f} s")
+    assert len(strategy.records) == len(node_records) == 2
+    for a, b in zip(strategy.records, node_records):
+        assert a.params == b.params
+        np.testing.assert_array_equal(a.uploaded_visits, b.uploaded_visits)
+    assert strategy.metrics_so_far() == node_metrics
+    np.testing.assert_array_equal(res["uploads"], hive_result["uploads"])
+    assert res["final_metrics"] == hive_result["final_metrics"]
+    assert [e["params"] for e in res["sorties"]] == [e["params"] for e in hive_result["sorties"]]
+
+    # each shard's upload is the micro model's run for that shard's stream
+    model = MicroModel.from_scenario(scenario)
+    for k in range(2):
+        assert [j for j, _ in shard_uploads[k]] == [1, 2]
+        for (j, visits), rec in zip(shard_uploads[k], node_records):
+            expect = model.run_sortie(rec.params, scenario.swarm.robots, seed=SEED, sortie_index=j,
+                                      shard_index=k, shard_count=2)
+            np.testing.assert_array_equal(visits, expect)
+    np.testing.assert_array_equal(shard_uploads[0][0][1] + shard_uploads[1][0][1], node_records[0].uploaded_visits)
+
+    # result files
+    out = tmp_path / "out"
+    for name in ("result.json", "params.yaml", "ros_run.json", "sorties.tsv"):
+        assert (out / name).is_file(), name
+    run = json.loads((out / "ros_run.json").read_text())
+    assert run["status"] == "done" and len(run["sorties"]) == 2
+    json.loads((out / "result.json").read_text())
+
+
+def test_field_world_serves_layout_and_latched_topics(ros_context, tmp_path):
+    import rclpy
+    from bee_interfaces.msg import FieldLayout
+    from bee_interfaces.srv import GetFieldLayout
+    from nav_msgs.msg import OccupancyGrid
+
+    from field_world.node import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC, OCCUPANCY_TOPIC
+    from field_world.ros_convert import layout_from_msg, occupancy_values
+    from field_world.scenario import load_scenario
+
+    ex, nodes = make_graph(ros_context, tmp_path, shards=0, hive=False)
+    late = rclpy.create_node("late_subscriber", context=ros_context)
+    try:
+        spin_until(ex, lambda: False, 0.3)        # the layout was published before anyone listened
+        got = {}
+        late.create_subscription(FieldLayout, LAYOUT_TOPIC, lambda m: got.setdefault("layout", m), LATCHED_QOS)
+        late.create_subscription(OccupancyGrid, OCCUPANCY_TOPIC, lambda m: got.setdefault("occ", m), LATCHED_QOS)
+        client = late.create_client(GetFieldLayout, LAYOUT_SERVICE)
+        ex.add_node(late)
+        assert spin_until(ex, client.service_is_ready, 10)
+        fut = client.call_async(GetFieldLayout.Request())
+        assert spin_until(ex, lambda: fut.done() and "layout" in got and "occ" in got, 10)
+        expected = load_scenario(SMALL).layout
+        assert layout_from_msg(fut.result().layout).same_as(expected)
+        assert layout_from_msg(got["layout"]).same_as(expected)
+        occ = got["occ"]
+        assert (occ.info.width, occ.info.height) == (expected.nx, expected.ny)
+        assert occ.info.resolution == pytest.approx(expected.cell_size)
+        np.testing.assert_array_equal(np.asarray(occ.data, dtype=np.int8), occupancy_values(expected))
+    finally:
+        ex.remove_node(late)
+        late.destroy_node()
+        destroy(ex, nodes)
+
+
+def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
+    """A long sortie runs in the shard's worker thread: the executor still serves
+    callbacks (a timer here, parameter services likewise) while it computes."""
+    import rclpy
+    from bee_interfaces.msg import SortieBroadcast, VisitUpload
+
+    from bee_agent.params import SortieParams
+    from swarm_sim.broadcast import Broadcast
+    from swarm_sim.node import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+    from swarm_sim.ros_convert import broadcast_to_msg
+
+    ex, nodes = make_graph(ros_context, tmp_path, shards=1, hive=False, swarm_backend="numpy")
+    swarm = nodes["swarm_0"]
+    probe = rclpy.create_node("probe", context=ros_context)
+    ticks, uploads = [], []
+    probe.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+    pub = probe.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
+    probe.create_subscription(VisitUpload, UPLOAD_TOPIC, uploads.append, UPLOAD_QOS)
+    ex.add_node(probe)
+    try:
+        assert spin_until(ex, lambda: swarm.layout is not None, 10)
+        p = SortieParams(5.0, 3.0, [0.5] * 3, -10.0, 20.0, 2)
+        b = Broadcast.from_params(p, experiment_id="busy", sortie_index=1, sortie_count=1, robot_count=4000,
+                                  shard_count=1, sortie_duration=40.0, time_step=0.05, k_fly=0.2, seed=1)
+        pub.publish(broadcast_to_msg(b))
+        assert spin_until(ex, lambda: swarm.busy, 10)
+        t_busy = time.monotonic()
+        n0 = len(ticks)
+        assert spin_until(ex, lambda: uploads, 60)
+        busy_for = time.monotonic() - t_busy
+        during = len(ticks) - n0
+        assert busy_for > 0.3, "the sortie was too short to tell"
+        assert during >= 5, f"only {during} timer callbacks in {busy_for:.2f} s of sortie"
+    finally:
+        ex.remove_node(probe)
+        probe.destroy_node()
+        destroy(ex, nodes)

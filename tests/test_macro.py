@@ -189,13 +189,20 @@ def test_numba_and_numpy_backends_agree(uniform, scheme):
         assert a.lost == pytest.approx(b.lost, abs=1e-9)
 
 
-@pytest.mark.parametrize("backend", ("numpy", "numba"))
+def random_params(n, seed=1):
+    rng = np.random.default_rng(seed)
+    return [SortieParams(rng.uniform(1, 10), rng.uniform(3, 5), rng.uniform(0.05, 1.25, size=10),
+                         rng.uniform(-44, 6), rng.uniform(-50, 150), int(rng.integers(1, 11))) for _ in range(n)]
+
+
+@pytest.mark.parametrize("backend,threads", (("numpy", 1), ("numba", 1), ("numba", 2)))
 @pytest.mark.parametrize("scheme", ("paper", "fine"))
-def test_batch_equals_singles(uniform, backend, scheme):
+def test_batch_equals_singles(uniform, backend, threads, scheme):
     if backend == "numba" and not numba_available():
         pytest.skip("numba not importable")
-    m = model(uniform, scheme=scheme, backend=backend)
-    plist = table(2) + table(3)[:2] + [SortieParams(10.0, 5.0, [1.25], -44.0, 150.0, 1)]
+    m = model(uniform, scheme=scheme, backend=backend, threads=threads)
+    # 20 sets: more than one numba chunk (16), the last one padded; shared and per-row k_hov
+    plist = table(2) + table(3)[:2] + [SortieParams(10.0, 5.0, [1.25], -44.0, 150.0, 1)] + random_params(14)
     batch = m.sortie_visits_batch(plist, 1500)
     assert batch.shape == (len(plist), uniform.layout.num_cells)
     singles = np.stack([m.sortie_visits(p, 1500) for p in plist])

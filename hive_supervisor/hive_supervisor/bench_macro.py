@@ -98,10 +98,12 @@ def bench_macro(*, repeats=5, batch=64, scenario="uniform", schemes=SCHEMES, qui
                              "speedup": t_base / t, "note": note})
 
     plist = _random_params(sc, batch)
-    for backend in backends:
-        mdl = MacroModel.from_scenario(sc, scheme="paper", backend=backend)
+    cores = os.cpu_count() or 1
+    configs = [("numpy", 1)] + ([("numba", 1)] + ([("numba", cores)] if cores > 1 else []) if numba_available() else [])
+    for backend, threads in configs:
+        mdl = MacroModel.from_scenario(sc, scheme="paper", backend=backend, threads=threads)
         t = _best(lambda: mdl.sortie_visits_batch(plist, n_robots), max(1, repeats // 2)) / batch
-        rows.append({"case": f"batch of {batch}, paper/euler/{backend}, per set", "ms": 1e3 * t,
+        rows.append({"case": f"batch of {batch}, paper/euler/{backend}, {threads} thread(s), per set", "ms": 1e3 * t,
                      "speedup": t_base / t, "note": ""})
     return rows
 

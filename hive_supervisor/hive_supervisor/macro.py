@@ -40,12 +40,29 @@ Integrators: ``"euler"`` (explicit Euler, ``round(t_s/dt)`` steps, Section IV) a
 ``"expm"`` (``scipy.sparse.linalg.expm_multiply`` of eq. 14). Backends for Euler:
 ``"numpy"`` (scipy.sparse matrix-vector products), ``"numba"`` (compiled 5-point
 stencil kernels of :mod:`hive_supervisor._macro_kernels`) and ``"auto"`` (numba if
-importable).
+importable); both give the same numbers to ~1e-12 relative. Batches
+(:meth:`MacroModel.sortie_visits_batch`) run in chunks of 16 parameter sets per
+compiled call, on ``threads`` threads.
+
+Readings of the paper fixed here:
+
+* The velocity of a transfer is sampled at the midpoint of the shared edge (eqs.
+  6-7), for the boundary loss (eq. 4) at the midpoint of the boundary edge. An edge
+  lying exactly on ``x_{r_v}`` is east of the switch (``x >= x_{r_v}``: due east),
+  as in eq. (1).
+* ``k^v = k^v1 - k^v2`` (scheme ``"paper"``) is not clipped: rates against the
+  flow are negative whenever the cell Peclet number ``|v_n| l / D`` exceeds 2, and
+  so are some populations (Table II: down to about -15 visits in a cell).
+* Eq. (8) creates a hovering robot *and* a visit, so the columns of the 3M x 3M
+  ``K`` do not sum to zero: the fly and hover rows of a column sum to minus the
+  boundary-loss rate, the visit row adds ``k_hov``.
+* Hovering species exist only on flower cells (eq. 12); elsewhere they stay 0.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,10 +159,13 @@ class MacroModel:
         is reflecting and ``K`` conserves robots.
     refine : int
         Refinement factor of the internal grid for ``scheme="fine"`` (ignored otherwise).
+    threads : int or None
+        Threads for :meth:`sortie_visits_batch` with the numba backend (default: the
+        number of CPU cores); results do not depend on it.
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, scheme="paper", integrator="euler",
-                 drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2):
+                 drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
         if integrator not in INTEGRATORS:
@@ -167,6 +187,7 @@ class MacroModel:
         elif backend == "numba" and not numba_available():
             raise ImportError("backend='numba' requested but numba is not importable")
         self.backend = backend
+        self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
         self.refine = int(refine) if scheme == "fine" else 1
         if self.refine < 1:
             raise ValueError("refine must be >= 1")
@@ -353,7 +374,7 @@ class MacroModel:
         C = np.stack(self._euler_coeffs(st, dt))                  # (7, ny+2, nx+2)
         S = np.zeros((2,) + C.shape[1:])
         S[0, 1:-1, 1:-1] = fly0.reshape(self.ny, self.nx)
-        acc = kern.euler_rows(C, S, n_steps, 1)
+        acc = kern.euler_single(C, S, n_steps)
         cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
         return cut(S[0]), cut(S[1]), cut(acc)
 
@@ -412,17 +433,38 @@ class MacroModel:
         return out
 
     def _batch_numba(self, plist, n_robots, nsub):
+        """Chunks of ``BATCH`` sets (the last padded with inert all-zero sets), run on
+        ``threads`` threads (the kernel releases the GIL; chunks are independent, so
+        the result does not depend on the thread count)."""
         from . import _macro_kernels as kern
         dt = self.dt / nsub
+        n_steps = self._n_steps_sortie * nsub
+        nb_ = kern.BATCH
         B = len(plist)
         sts = [self.stencil(p) for p in plist]
-        C = np.stack([np.stack(self._euler_coeffs(st, dt)) for st in sts], axis=-1)   # (7, ny+2, nx+2, B)
-        ny2, nx2 = C.shape[1:3]
-        C = np.ascontiguousarray(C).reshape(7, ny2, nx2 * B)
-        S = np.zeros((2, ny2, nx2, B))
-        S[0, 1:-1, 1:-1, :] = self.initial_fly(n_robots).reshape(self.ny, self.nx)[:, :, None]
-        acc = kern.euler_rows(C, S.reshape(2, ny2, nx2 * B), self._n_steps_sortie * nsub, B)
-        acc = acc.reshape(ny2, nx2, B)[1:-1, 1:-1, :].reshape(-1, B)      # (M_int, B)
+        coeffs = [np.stack(self._euler_coeffs(st, dt)) for st in sts]       # (7, ny+2, nx+2) each
+        ny2, nx2 = coeffs[0].shape[1:]
+        fly0 = np.zeros((ny2, nx2))
+        fly0[1:-1, 1:-1] = self.initial_fly(n_robots).reshape(self.ny, self.nx)
+        chunks = [list(range(s0, min(s0 + nb_, B))) for s0 in range(0, B, nb_)]
+
+        def run(idx):
+            C = np.zeros((7, ny2, nx2, nb_))
+            for k, b in enumerate(idx):
+                C[..., k] = coeffs[b]
+            S = np.zeros((2, ny2, nx2, nb_))
+            S[0, :, :, : len(idx)] = fly0[:, :, None]
+            acc = kern.euler_batch(C.reshape(7, ny2, nx2 * nb_), S.reshape(2, ny2, nx2 * nb_), n_steps)
+            return acc.reshape(ny2, nx2, nb_)[1:-1, 1:-1, : len(idx)].reshape(-1, len(idx))
+
+        threads = min(self.threads, len(chunks))
+        if threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                accs = list(pool.map(run, chunks))
+        else:
+            accs = [run(c) for c in chunks]
+        acc = np.concatenate(accs, axis=1)                                  # (M_int, B)
         kh = np.stack([st.k_hov for st in sts], axis=-1)
         vis = (dt * kh * acc).T
         if self.refine == 1:

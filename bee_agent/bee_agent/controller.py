@@ -35,7 +35,7 @@ list* (initially: every robot flying, in index order). In each step
 flying robot whose cell has a positive hover probability, in flying-list order, then
 one for every hovering robot, in hovering-list order; a decision is "yes" when
 ``u < p`` (``p = k_hov,j dt`` or ``k_fly dt``). The lists are then rebuilt in a fixed
-order (see :func:`controller_step`). The compiled kernel in
+order (see :func:`rebuild_lists`). The compiled kernel in
 ``swarm_sim._micro_kernels`` keeps the same lists and consumes the same numbers in the
 same order, which is what makes the numpy and numba backends bit-identical; working
 on lists instead of scanning a state array also keeps the compiled loop free of
@@ -112,48 +112,52 @@ def decide_resume(rng, n_hovering, p_resume):
     return rng.random(int(n_hovering)) < p_resume
 
 
-def controller_step(rng, flying, hovering, cells_flying, hover_table, p_resume, state=None):
-    """One time step of the hover/resume rules on the flying and hovering lists.
+def controller_step(rng, cells_flying, n_hovering, hover_table, p_resume):
+    """One time step of the hover/resume decisions (Section II-C).
 
     Parameters
     ----------
     rng : numpy.random.Generator
-    flying : int64 array
-        Indices of the flying robots, in *flying-list order* (see below).
-    hovering : int64 array
-        Indices of the hovering robots, in hovering-list order.
     cells_flying : int64 array
-        Cell of each flying robot after this step's move (``-1`` outside the domain).
+        Cell of each flying robot after this step's move (``-1`` outside the domain),
+        in flying-list order.
+    n_hovering : int
+        Number of robots hovering since before this step (the hovering list).
     hover_table : float array (M + 1,)
         From :func:`hover_probability_per_cell`.
     p_resume : float
         ``k_fly dt``.
-    state : int8 array (N,), optional
-        Updated in place if given.
 
     Returns
     -------
-    flying_new, hovering_new : int64 arrays
-        ``flying_new`` = flying robots that did not start hovering (in order), then the
-        robots that resumed (in hovering-list order); ``hovering_new`` = hovering robots
-        that did not resume (in order), then the robots that started hovering (in
-        flying-list order).
-    starter_cells : int64 array
-        The cell of every robot that started hovering: one visit each.
+    started : bool array (len(cells_flying),)
+        Flying robots that start hovering (one visit each, in ``cells_flying[started]``).
+    resumed : bool array (n_hovering,)
+        Hovering robots that resume flying.
 
     Random numbers: first the hover test's uniforms (:func:`decide_hover`, flying
     list), then the resume test's (:func:`decide_resume`, hovering list).
     """
     started = decide_hover(rng, hover_table[cells_flying])
-    resumed = decide_resume(rng, hovering.size, p_resume)
-    starters = flying[started]
-    resumers = hovering[resumed]
-    if state is not None:
-        state[starters] = HOVERING
-        state[resumers] = FLYING
-    flying_new = np.concatenate([flying[~started], resumers])
-    hovering_new = np.concatenate([hovering[~resumed], starters])
-    return flying_new, hovering_new, cells_flying[started]
+    resumed = decide_resume(rng, n_hovering, p_resume)
+    return started, resumed
+
+
+def rebuild_lists(flying, hovering, started, resumed):
+    """The flying and hovering lists after a step's decisions.
+
+    ``flying`` and ``hovering`` are tuples of parallel arrays (for instance robot id,
+    x, y), one entry per robot of the list. Returns ``(flying_new, hovering_new)``
+    in the same form: ``flying_new`` = the flying robots that did not start hovering
+    (in order), then the robots that resumed (in hovering-list order);
+    ``hovering_new`` = the hovering robots that did not resume (in order), then the
+    robots that started hovering (in flying-list order).
+    """
+    keep_f = ~started
+    keep_h = ~resumed
+    flying_new = tuple(np.concatenate([f[keep_f], h[resumed]]) for f, h in zip(flying, hovering))
+    hovering_new = tuple(np.concatenate([h[keep_h], f[started]]) for f, h in zip(flying, hovering))
+    return flying_new, hovering_new
 
 
 def record_visits(visits, starter_cells) -> None:

@@ -2,7 +2,7 @@
 
 This module only imports if numba does. :func:`sortie_kernel` is a transcription of
 the numpy path -- eq. (1) as in :func:`bee_agent.velocity.velocity_field`, eq. (2), and
-the controller rules and list bookkeeping of :func:`bee_agent.controller.controller_step`
+the controller rules and list bookkeeping of :mod:`bee_agent.controller`
 -- as loops over the flying and hovering lists inside a loop over steps. It consumes
 the random numbers in exactly the order the numpy path does and evaluates every
 floating-point expression in the same order (no fastmath, hence no FMA contraction),
@@ -32,7 +32,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 from llvmlite import ir
 
-from bee_agent.controller import FLYING, HOVERING, LOST
+from bee_agent.controller import LOST
 
 try:  # numpy's ziggurat tables, as shipped with numba's Generator support
     from numba.np.random._constants import (ki_double, wi_double, fi_double,
@@ -50,37 +50,54 @@ except Exception:  # pragma: no cover - depends on numba internals
     ZIG_R = ZIG_INV_R = 0.0
     HAVE_TABLES = False
 
-_FLY = np.int8(FLYING)
-_HOV = np.int8(HOVERING)
 _LOST = np.int8(LOST)
 
 # ---------------------------------------------------------------------------------------
 # numpy's PCG64 and ziggurat, inline
 # ---------------------------------------------------------------------------------------
 @intrinsic
-def _pcg_step(typingctx, s_hi, s_lo, i_hi, i_lo):
-    """128-bit LCG step of numpy's PCG64: ``s = s * MUL + inc (mod 2**128)``.
-
-    Returns the new state as ``(hi, lo)`` uint64s.
-    """
-    sig = types.UniTuple(types.uint64, 2)(types.uint64, types.uint64, types.uint64, types.uint64)
+def _muladd128(typingctx, a_hi, a_lo, m_hi, m_lo, b_hi, b_lo):
+    """``a * m + b (mod 2**128)`` on (hi, lo) uint64 pairs, in LLVM ``i128``."""
+    u64 = types.uint64
+    sig = types.UniTuple(u64, 2)(u64, u64, u64, u64, u64, u64)
 
     def codegen(context, builder, signature, args):
-        a_hi, a_lo, b_hi, b_lo = args
         i128 = ir.IntType(128)
         c64 = ir.Constant(i128, 64)
 
         def join(hi, lo):
             return builder.or_(builder.shl(builder.zext(hi, i128), c64), builder.zext(lo, i128))
 
-        # numpy's PCG_DEFAULT_MULTIPLIER_128
-        mul = ir.Constant(i128, (0x2360ED051FC65DA4 << 64) | 0x4385DF649FCCF645)
-        s = builder.add(builder.mul(join(a_hi, a_lo), mul), join(b_hi, b_lo))
-        lo = builder.trunc(s, ir.IntType(64))
-        hi = builder.trunc(builder.lshr(s, c64), ir.IntType(64))
+        a = join(args[0], args[1])
+        m = join(args[2], args[3])
+        b = join(args[4], args[5])
+        r = builder.add(builder.mul(a, m), b)
+        lo = builder.trunc(r, ir.IntType(64))
+        hi = builder.trunc(builder.lshr(r, c64), ir.IntType(64))
         return context.make_tuple(builder, signature.return_type, (hi, lo))
 
     return sig, codegen
+
+
+_M128 = (1 << 128) - 1
+_MUL = 0x2360ED051FC65DA44385DF649FCCF645          # numpy's PCG_DEFAULT_MULTIPLIER_128
+_MUL2 = (_MUL * _MUL) & _M128                      # two LCG steps at once: s*MUL^2 + inc*(MUL+1)
+MUL_HI, MUL_LO = np.uint64(_MUL >> 64), np.uint64(_MUL & ((1 << 64) - 1))
+MUL2_HI, MUL2_LO = np.uint64(_MUL2 >> 64), np.uint64(_MUL2 & ((1 << 64) - 1))
+
+
+@njit(inline="always")
+def _pcg_step(s_hi, s_lo, i_hi, i_lo):
+    """128-bit LCG step of numpy's PCG64: ``s = s * MUL + inc (mod 2**128)``."""
+    return _muladd128(s_hi, s_lo, MUL_HI, MUL_LO, i_hi, i_lo)
+
+
+@njit(inline="always")
+def _pcg_output(hi, lo):
+    """XSL-RR output of numpy's PCG64 (``pcg_output_xsl_rr_128_64``)."""
+    v = hi ^ lo
+    rot = hi >> np.uint64(58)
+    return (v >> rot) | (v << ((np.uint64(64) - rot) & np.uint64(63)))
 
 
 @njit(inline="always")
@@ -91,9 +108,7 @@ def _pcg_next(s_hi, s_lo, i_hi, i_lo):
     emits no reference counting in the hot loop.
     """
     hi, lo = _pcg_step(s_hi, s_lo, i_hi, i_lo)
-    v = hi ^ lo
-    rot = hi >> np.uint64(58)
-    return hi, lo, (v >> rot) | (v << ((np.uint64(64) - rot) & np.uint64(63)))
+    return hi, lo, _pcg_output(hi, lo)
 
 
 @njit(inline="always")
@@ -133,27 +148,77 @@ def _normal_slow(s_hi, s_lo, i_hi, i_lo, idx, rabs, x, fi_lo, fi_hi, zig_r, zig_
 
 
 @njit(inline="always")
-def _pcg_normal(s_hi, s_lo, i_hi, i_lo):
-    """``Generator.standard_normal()`` (numpy's ziggurat, same tables and branches).
+def _zig_fast(r):
+    """First stage of numpy's ziggurat on one 64-bit draw ``r``.
 
-    Returns ``(new_s_hi, new_s_lo, z)``.
+    Returns ``(x, accepted, idx, rabs)``; ``accepted`` (99.3 %) means ``x`` is the normal.
     """
+    idx = np.intp(r & np.uint64(0xFF))
+    r = r >> np.uint64(8)
+    sign = r & np.uint64(1)
+    rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+    x = np.int64(rabs) * WI[idx]
+    if sign != np.uint64(0):
+        x = -x
+    return x, rabs < KI[idx], idx, rabs
+
+
+@njit(inline="always")
+def _zig_finish(s_hi, s_lo, i_hi, i_lo, x, idx, rabs):
+    """Continue numpy's ziggurat loop after the first stage rejected a draw."""
     while True:
-        s_hi, s_lo, r = _pcg_next(s_hi, s_lo, i_hi, i_lo)
-        idx = np.intp(r & np.uint64(0xFF))
-        r = r >> np.uint64(8)
-        sign = r & np.uint64(1)
-        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = np.int64(rabs) * WI[idx]
-        if sign != np.uint64(0):
-            x = -x
-        if rabs < KI[idx]:
-            return s_hi, s_lo, x
         fi_lo = FI[idx - 1] if idx > 0 else 0.0
         ok, val, s_hi, s_lo = _normal_slow(s_hi, s_lo, i_hi, i_lo, idx, rabs, x, fi_lo, FI[idx],
                                            ZIG_R, ZIG_INV_R)
         if ok:
             return s_hi, s_lo, val
+        s_hi, s_lo, r = _pcg_next(s_hi, s_lo, i_hi, i_lo)
+        x, acc, idx, rabs = _zig_fast(r)
+        if acc:
+            return s_hi, s_lo, x
+
+
+@njit(inline="always")
+def _pcg_normal(s_hi, s_lo, i_hi, i_lo):
+    """``Generator.standard_normal()`` (numpy's ziggurat, same tables and branches).
+
+    Returns ``(new_s_hi, new_s_lo, z)``.
+    """
+    s_hi, s_lo, r = _pcg_next(s_hi, s_lo, i_hi, i_lo)
+    x, acc, idx, rabs = _zig_fast(r)
+    if acc:
+        return s_hi, s_lo, x
+    return _zig_finish(s_hi, s_lo, i_hi, i_lo, x, idx, rabs)
+
+
+@njit(inline="always")
+def _pcg_normal_pair(s_hi, s_lo, i_hi, i_lo, c2_hi, c2_lo):
+    """Two consecutive ``Generator.standard_normal()`` draws, ``(s_hi, s_lo, z1, z2)``.
+
+    The same numbers as two calls of :func:`_pcg_normal`, but the states one and two
+    LCG steps ahead are computed side by side (``s*MUL + inc`` and
+    ``s*MUL^2 + c2`` with ``c2 = inc*(MUL + 1)``), which halves the serial dependency
+    chain through the 128-bit multiply. If the first draw needs the ziggurat's slow
+    path, the speculative second state is discarded and drawing continues serially.
+    """
+    a_hi, a_lo = _muladd128(s_hi, s_lo, MUL_HI, MUL_LO, i_hi, i_lo)
+    b_hi, b_lo = _muladd128(s_hi, s_lo, MUL2_HI, MUL2_LO, c2_hi, c2_lo)
+    x1, acc1, idx1, rabs1 = _zig_fast(_pcg_output(a_hi, a_lo))
+    if acc1:
+        x2, acc2, idx2, rabs2 = _zig_fast(_pcg_output(b_hi, b_lo))
+        if acc2:
+            return b_hi, b_lo, x1, x2
+        s_hi, s_lo, z2 = _zig_finish(b_hi, b_lo, i_hi, i_lo, x2, idx2, rabs2)
+        return s_hi, s_lo, x1, z2
+    s_hi, s_lo, z1 = _zig_finish(a_hi, a_lo, i_hi, i_lo, x1, idx1, rabs1)
+    s_hi, s_lo, z2 = _pcg_normal(s_hi, s_lo, i_hi, i_lo)
+    return s_hi, s_lo, z1, z2
+
+
+@njit(inline="always")
+def _pair_increment(i_hi, i_lo):
+    """``c2 = inc * (MUL + 1)`` for :func:`_pcg_normal_pair`."""
+    return _muladd128(i_hi, i_lo, MUL_HI, MUL_LO, i_hi, i_lo)
 
 
 @njit(cache=True)
@@ -175,6 +240,19 @@ def pcg64_normals(st, n):
     s_hi, s_lo, i_hi, i_lo = st[0], st[1], st[2], st[3]
     for i in range(n):
         s_hi, s_lo, out[i] = _pcg_normal(s_hi, s_lo, i_hi, i_lo)
+    st[0] = s_hi
+    st[1] = s_lo
+    return out
+
+
+@njit(cache=True)
+def pcg64_normal_pairs(st, n_pairs):
+    """``2 n_pairs`` normals drawn pairwise (:func:`_pcg_normal_pair`; tests)."""
+    out = np.empty(2 * n_pairs)
+    s_hi, s_lo, i_hi, i_lo = st[0], st[1], st[2], st[3]
+    c2_hi, c2_lo = _pair_increment(i_hi, i_lo)
+    for i in range(n_pairs):
+        s_hi, s_lo, out[2 * i], out[2 * i + 1] = _pcg_normal_pair(s_hi, s_lo, i_hi, i_lo, c2_hi, c2_lo)
     st[0] = s_hi
     st[1] = s_lo
     return out
@@ -235,20 +313,23 @@ def hypot_matches_libm(n=20000, seed=12345) -> bool:
 
 
 @njit(cache=True)
-def sortie_kernel(st, x, y, state, cell, fly, hov, counts, starters, visits, n_steps, dt, sigma,
-                  speed, bx, by, switch_x, wx, wy, ox, oy, l, nx, ny, table, p_resume, absorbing,
-                  fast_hypot):
+def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cbuf, x, y, state,
+                  visits, n_steps, dt, sigma, speed, bx, by, switch_x, wx, wy, ox, oy, l, nx, ny,
+                  table, p_resume, absorbing, fast_hypot):
     """Run ``n_steps`` steps of the micro model in place.
 
     ``st``: PCG64 state, uint64 (4,) = state hi, state lo, inc hi, inc lo (advanced in
-    place). ``x, y, state, cell``: per robot. ``fly, hov``: int64 (N,) buffers holding
-    the flying and hovering lists in their first ``counts[0]``, ``counts[1]`` entries
-    (updated in place). ``starters``: int64 (N,) scratch. ``visits``: (M,) float64,
-    incremented. ``table``: (M + 1,) hover probabilities per cell. The rest are the
-    scalars of eqs. (1)-(2) and of the layout's grid (cell lookup as in
-    ``FieldLayout.cell_index``: ``floor((x - x0) / l)``).
+    place). ``(f_id, f_x, f_y)``: the flying list (robot id and position, in list
+    order) in its first ``counts[0]`` entries; ``(h_id, h_x, h_y)``: the hovering list,
+    ``counts[1]`` entries; all (N,) buffers, updated in place with ``counts``.
+    ``s_id, s_x, s_y, cbuf``: (N,) scratch (this step's starters; cells of the flying
+    list). ``x, y, state``: per robot, written only for robots that get lost.
+    ``visits``: (M,) float64, incremented. ``table``: (M + 1,) hover probabilities per
+    cell. The rest are the scalars of eqs. (1)-(2) and of the layout's grid (cell
+    lookup as in ``FieldLayout.cell_index``: ``floor((x - x0) / l)``).
     """
     s_hi, s_lo, i_hi, i_lo = st[0], st[1], st[2], st[3]
+    c2_hi, c2_lo = _pair_increment(i_hi, i_lo)
     inv_l = 1.0 / l
     l_pow2 = math.frexp(l)[0] == 0.5
     n_fly = counts[0]
@@ -256,11 +337,9 @@ def sortie_kernel(st, x, y, state, cell, fly, hov, counts, starters, visits, n_s
     for _step in range(n_steps):
         # (1) move every flying robot by eq. (2) (flying-list order: 2 normals each)
         for k in range(n_fly):
-            i = fly[k]
-            s_hi, s_lo, zx = _pcg_normal(s_hi, s_lo, i_hi, i_lo)
-            s_hi, s_lo, zy = _pcg_normal(s_hi, s_lo, i_hi, i_lo)
-            xi = x[i]
-            yi = y[i]
+            s_hi, s_lo, zx, zy = _pcg_normal_pair(s_hi, s_lo, i_hi, i_lo, c2_hi, c2_lo)
+            xi = f_x[k]
+            yi = f_y[k]
             if xi >= switch_x:                      # eq. (1), east of x_{r_v}
                 vx = speed + wx
                 vy = 0.0 + wy
@@ -273,8 +352,8 @@ def sortie_kernel(st, x, y, state, cell, fly, hov, counts, starters, visits, n_s
                 vy = dy * s + wy
             xi = xi + (vx * dt + sigma * zx)
             yi = yi + (vy * dt + sigma * zy)
-            x[i] = xi
-            y[i] = yi
+            f_x[k] = xi
+            f_y[k] = yi
             if l_pow2:      # x / l == x * (1 / l) exactly when l is a power of two
                 fx = math.floor((xi - ox) * inv_l)
                 fy = math.floor((yi - oy) * inv_l)
@@ -282,48 +361,54 @@ def sortie_kernel(st, x, y, state, cell, fly, hov, counts, starters, visits, n_s
                 fx = math.floor((xi - ox) / l)
                 fy = math.floor((yi - oy) / l)
             if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
-                cell[i] = int(fy) * nx + int(fx)
+                cbuf[k] = int(fy) * nx + int(fx)
             else:
-                cell[i] = -1
-                if absorbing:
-                    state[i] = _LOST
+                cbuf[k] = -1
         # (2) hover test over the flying list; keep the others in order
         w = 0
         n_start = 0
         for k in range(n_fly):
-            i = fly[k]
-            c = cell[i]
+            c = cbuf[k]
             if c < 0:
-                if absorbing:
-                    continue                       # lost: leaves the lists
-                fly[w] = i
-                w += 1
-                continue
-            p = table[c]
-            if p > 0.0:
-                s_hi, s_lo, u = _pcg_double(s_hi, s_lo, i_hi, i_lo)
-                if u < p:
-                    state[i] = _HOV
-                    visits[c] += 1.0
-                    starters[n_start] = i
-                    n_start += 1
+                if absorbing:                       # lost: leaves the lists
+                    i = f_id[k]
+                    x[i] = f_x[k]
+                    y[i] = f_y[k]
+                    state[i] = _LOST
                     continue
-            fly[w] = i
+            else:
+                p = table[c]
+                if p > 0.0:
+                    s_hi, s_lo, u = _pcg_double(s_hi, s_lo, i_hi, i_lo)
+                    if u < p:
+                        visits[c] += 1.0
+                        s_id[n_start] = f_id[k]
+                        s_x[n_start] = f_x[k]
+                        s_y[n_start] = f_y[k]
+                        n_start += 1
+                        continue
+            f_id[w] = f_id[k]
+            f_x[w] = f_x[k]
+            f_y[w] = f_y[k]
             w += 1
         # (3) resume test over the hovering list (robots hovering since before this step)
         w2 = 0
         for k in range(n_hov):
-            i = hov[k]
             s_hi, s_lo, u = _pcg_double(s_hi, s_lo, i_hi, i_lo)
             if u < p_resume:
-                state[i] = _FLY
-                fly[w] = i
+                f_id[w] = h_id[k]
+                f_x[w] = h_x[k]
+                f_y[w] = h_y[k]
                 w += 1
             else:
-                hov[w2] = i
+                h_id[w2] = h_id[k]
+                h_x[w2] = h_x[k]
+                h_y[w2] = h_y[k]
                 w2 += 1
         for k in range(n_start):
-            hov[w2] = starters[k]
+            h_id[w2] = s_id[k]
+            h_x[w2] = s_x[k]
+            h_y[w2] = s_y[k]
             w2 += 1
         n_fly = w
         n_hov = w2

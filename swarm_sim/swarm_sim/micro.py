@@ -42,7 +42,7 @@ entropy=seed, spawn_key=(sortie_index, run_index, shard_index))))``
 * per step: ``rng.standard_normal((n_fly, 2))`` for the flying robots (x then y per
   robot), then one ``rng.random()`` per flying robot in a cell with ``k_hov > 0``,
   then one per hovering robot -- each time in the order of the flying / hovering
-  lists that :func:`bee_agent.controller.controller_step` maintains (initially every
+  lists that :func:`bee_agent.controller.rebuild_lists` maintains (initially every
   robot flying, in index order).
 
 The numba backend consumes the same numbers in the same order and evaluates the same
@@ -63,7 +63,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bee_agent.controller import (FLYING, HOVERING, LOST, STATE_DTYPE, controller_step,
-                                  hover_probability_per_cell, record_visits, resume_probability)
+                                  hover_probability_per_cell, rebuild_lists, record_visits,
+                                  resume_probability)
 from bee_agent.velocity import velocity_field
 
 BOUNDARIES = ("unbounded", "absorbing")
@@ -239,30 +240,40 @@ class MicroModel:
         y = h.y_min + (h.y_max - h.y_min) * u[:, 1]
         x0, y0 = (x.copy(), y.copy()) if return_positions else (None, None)
         state = np.full(n, FLYING, dtype=STATE_DTYPE)
-        cell = lay.cell_index(x, y).astype(np.int64)
         visits = np.zeros(lay.num_cells)
         absorbing = self.boundary == "absorbing"
         if absorbing:
-            state[cell < 0] = LOST
-        flying = np.flatnonzero(state == FLYING).astype(np.int64)   # the flying list
-        hovering = np.zeros(0, dtype=np.int64)                         # the hovering list
+            state[lay.cell_index(x, y) < 0] = LOST
+        # the flying list (robot id, x, y), initially every robot in index order; the
+        # hovering list starts empty. Robots are stored in list order (contiguous).
+        fid = np.flatnonzero(state == FLYING).astype(np.int64)
 
         if self.backend == "numpy":
-            self._run_numpy(rng, x, y, state, flying, hovering, visits, n_steps, sigma, params,
-                            switch_x, table, absorbing)
+            fid, fx, fy, hid, hx, hy = self._run_numpy(rng, x, y, state, fid, visits, n_steps, sigma,
+                                                       params, switch_x, table, absorbing)
         else:
-            fly_buf = np.zeros(n, dtype=np.int64)
-            fly_buf[:flying.size] = flying
-            hov_buf = np.zeros(n, dtype=np.int64)
-            counts = np.array([flying.size, 0], dtype=np.int64)
+            buf = lambda dt_: np.zeros(n, dtype=dt_)  # noqa: E731
+            f_id, f_x, f_y = buf(np.int64), buf(np.float64), buf(np.float64)
+            h_id, h_x, h_y = buf(np.int64), buf(np.float64), buf(np.float64)
+            f_id[:fid.size] = fid
+            f_x[:fid.size] = x[fid]
+            f_y[:fid.size] = y[fid]
+            counts = np.array([fid.size, 0], dtype=np.int64)
             st = _kernels.pcg64_state_to_array(rng.bit_generator)
             _kernels.sortie_kernel(
-                st, x, y, state, cell, fly_buf, hov_buf, counts, np.zeros(n, dtype=np.int64), visits,
+                st, f_id, f_x, f_y, h_id, h_x, h_y, counts,
+                buf(np.int64), buf(np.float64), buf(np.float64), buf(np.int64),
+                x, y, state, visits,
                 n_steps, self.dt, sigma, float(params.speed), float(params.beacon_x),
                 float(params.beacon_y), float(switch_x), self.wind[0], self.wind[1],
                 float(lay.origin[0]), float(lay.origin[1]), float(lay.cell_size), int(lay.nx),
                 int(lay.ny), table, self.p_resume, absorbing, _fast_hypot())
             _kernels.pcg64_state_from_array(rng.bit_generator, st)
+            nf, nh = int(counts[0]), int(counts[1])
+            fid, fx, fy = f_id[:nf], f_x[:nf], f_y[:nf]
+            hid, hx, hy = h_id[:nh], h_x[:nh], h_y[:nh]
+        x[fid], y[fid], state[fid] = fx, fy, FLYING
+        x[hid], y[hid], state[hid] = hx, hy, HOVERING
 
         res = SortieResult(
             visits=visits, n_robots=n,
@@ -276,36 +287,43 @@ class MicroModel:
             res.x0, res.y0, res.x, res.y, res.state = x0, y0, x, y, state
         return res
 
-    def _run_numpy(self, rng, x, y, state, flying, hovering, visits, n_steps, sigma, params, switch_x,
-                   table, absorbing):
-        """The time loop, vectorised over robots (the reference implementation)."""
+    def _run_numpy(self, rng, x, y, state, fid, visits, n_steps, sigma, params, switch_x, table,
+                   absorbing):
+        """The time loop, vectorised over robots (the reference implementation).
+
+        Works on the flying list ``(fid, fx, fy)`` and the hovering list ``(hid, hx, hy)``
+        (robot ids and positions in list order) and returns them; lost robots get their
+        final position and the state LOST written into ``x, y, state`` when lost.
+        """
         lay = self.layout
         dt = self.dt
         speed = params.speed
         beacon = params.beacon_xy
         wind = self.wind
         p_resume = self.p_resume
+        fx, fy = x[fid], y[fid]
+        hid = np.zeros(0, dtype=np.int64)
+        hx = np.zeros(0)
+        hy = np.zeros(0)
         for _ in range(n_steps):
             # (1) move the flying robots, eq. (2), in flying-list order
-            xf = x[flying]
-            yf = y[flying]
-            z = rng.standard_normal((flying.size, 2))
-            vx, vy = velocity_field(xf, yf, speed=speed, beacon_xy=beacon, switch_x=switch_x, wind=wind)
-            xf = xf + (vx * dt + sigma * z[:, 0])
-            yf = yf + (vy * dt + sigma * z[:, 1])
-            x[flying] = xf
-            y[flying] = yf
-            c = lay.cell_index(xf, yf)
+            z = rng.standard_normal((fid.size, 2))
+            vx, vy = velocity_field(fx, fy, speed=speed, beacon_xy=beacon, switch_x=switch_x, wind=wind)
+            fx = fx + (vx * dt + sigma * z[:, 0])
+            fy = fy + (vy * dt + sigma * z[:, 1])
+            c = lay.cell_index(fx, fy)
             if absorbing:
                 out = c < 0
                 if out.any():
-                    state[flying[out]] = LOST
-                    flying = flying[~out]
-                    c = c[~out]
-            # (2) hover test, (3) resume test, then the lists are rebuilt
-            flying, hovering, starter_cells = controller_step(rng, flying, hovering, c, table, p_resume,
-                                                              state=state)
-            record_visits(visits, starter_cells)
+                    lost = fid[out]
+                    x[lost], y[lost], state[lost] = fx[out], fy[out], LOST
+                    keep = ~out
+                    fid, fx, fy, c = fid[keep], fx[keep], fy[keep], c[keep]
+            # (2) hover test, (3) resume test; one visit per start; rebuild the lists
+            started, resumed = controller_step(rng, c, hid.size, table, p_resume)
+            record_visits(visits, c[started])
+            (fid, fx, fy), (hid, hx, hy) = rebuild_lists((fid, fx, fy), (hid, hx, hy), started, resumed)
+        return fid, fx, fy, hid, hx, hy
 
     # -----------------------------------------------------------------------------------
     def run_sortie(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,

@@ -17,7 +17,7 @@ import sys
 import time
 
 from hive_supervisor.cli.common import load_checked
-from hive_supervisor.evaluation import evaluate_macro, evaluate_micro
+from hive_supervisor.evaluation import evaluate_macro, evaluate_micro, score_micro_runs
 from hive_supervisor.macro import SCHEMES
 from hive_supervisor.metrics import ACCOUNTINGS
 
@@ -40,11 +40,12 @@ def main(argv=None) -> int:
     for table, scen, params_name, reported in CASES:
         scenario, params = load_checked(scen, params_name)
         rows = []
+        micro = evaluate_micro(scenario, params, runs=args.runs, seed=args.seed)
         for acc in ACCOUNTINGS:
             for scheme in SCHEMES:
                 rows.append(("macro", scheme, acc, evaluate_macro(scenario, params, scheme=scheme, accounting=acc)))
             rows.append((f"micro ({args.runs} runs)", "-", acc,
-                         evaluate_micro(scenario, params, runs=args.runs, seed=args.seed, accounting=acc)))
+                         score_micro_runs(scenario.layout, micro["_per_run_visits"], acc)))
         for model, scheme, acc, r in rows:
             means = " / ".join(f"{v:.1f}" for v in r["cultivar_mean_visits"].values())
             lines.append(f"| {table} | {scen} | {model} | {scheme} | {acc} | {r['f1']:.3f} | {r['f2']:.3f} | "

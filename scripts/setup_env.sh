@@ -175,14 +175,19 @@ PKG_FILES=()
 for p in "${PACKAGES[@]}"; do
     PKG_FILES+=("$REPO/$p/setup.py" "$REPO/$p/setup.cfg" "$REPO/$p/package.xml" "$REPO/$p/resource/$p")
 done
-PKG_HASH="$(hash_files "${PKG_FILES[@]}" "$REPO/requirements.txt")"
+PKG_HASH="$(hash_files "${PKG_FILES[@]}" "$REPO/requirements.txt" "${BASH_SOURCE[0]}")"
 if stamp_ok packages "$PKG_HASH"; then
     log "packages: up to date (${PACKAGES[*]}, editable)"
 else
     log "packages: pip install -e ${PACKAGES[*]} (editable, --no-deps)"
     args=()
     for p in "${PACKAGES[@]}"; do args+=(-e "$REPO/$p"); done
-    pip_q install --quiet --no-deps --no-build-isolation "${args[@]}"
+    # editable_mode=compat puts each package's folder (e.g. <repo>/field_world) on sys.path
+    # through a .pth. Otherwise a python started in the repo root (python -m pytest) would
+    # import the outer folder <repo>/field_world as a namespace package, which beats
+    # setuptools' default editable finder.
+    pip_q install --quiet --no-deps --no-build-isolation \
+        --config-settings editable_mode=compat "${args[@]}"
     stamp_set packages "$PKG_HASH"
     took
 fi

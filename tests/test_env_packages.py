@@ -243,3 +243,18 @@ def test_ament_index_finds_bee_interfaces():
 
     assert os.path.samefile(get_package_share_directory("bee_interfaces"),
                             Path(sys.prefix) / "share" / "bee_interfaces")
+
+
+def test_packages_import_as_regular_packages_from_repo_root():
+    """From the repo root, `import field_world` must find <repo>/field_world/field_world, not
+    the outer folder <repo>/field_world as a namespace package (setup_env.sh installs the
+    packages with editable_mode=compat for this)."""
+    code = ("import importlib.util, json; print(json.dumps({p: importlib.util.find_spec(p).origin "
+            f"for p in {PY_PACKAGES!r}}}))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    import json
+
+    origins = json.loads(out.strip().splitlines()[-1])
+    for pkg in PY_PACKAGES:
+        assert origins[pkg] == str(REPO / pkg / pkg / "__init__.py"), (pkg, origins[pkg])

@@ -70,15 +70,22 @@ def evaluate_micro(scenario, params, *, runs=30, seed=0, accounting="cumulative"
     t0 = time.perf_counter()
     per_run = np.stack([model.run_many(p, n, runs, seed=seed, sortie_index=j)
                         for j, p in enumerate(params, start=1)], axis=1)      # (runs, beta, M)
-    out = _result(scenario.layout, per_run.mean(axis=0), accounting)
+    out = score_micro_runs(scenario.layout, per_run, accounting)
+    out.update(model="micro", runs=runs, seed=seed, robots=n, wind=list(w), boundary=boundary,
+               wall_time=time.perf_counter() - t0)
+    return out
+
+
+def score_micro_runs(layout, per_run, accounting="cumulative") -> dict:
+    """Metrics of micro runs ``per_run`` (runs, beta, M): on the mean map, and per run."""
+    out = _result(layout, per_run.mean(axis=0), accounting)
     run_obj = metrics.objective_visits(per_run, accounting)                   # (runs, M)
-    target = scenario.layout.target_visits_per_cell
+    target = layout.target_visits_per_cell
     out["per_run"] = {}
     for name in metrics.METRICS:
         vals = np.asarray(metrics.metric(name, run_obj, target), dtype=float)
-        out["per_run"][name] = {"mean": float(vals.mean()), "sd": float(vals.std(ddof=1)) if runs > 1 else 0.0}
-    out.update(model="micro", runs=runs, seed=seed, robots=n, wind=list(w), boundary=boundary,
-               wall_time=time.perf_counter() - t0)
+        out["per_run"][name] = {"mean": float(vals.mean()),
+                                "sd": float(vals.std(ddof=1)) if len(per_run) > 1 else 0.0}
     out["_per_run_visits"] = per_run
     return out
 

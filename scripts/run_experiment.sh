@@ -119,7 +119,7 @@ start() {  # start NAME PKG EXE ARGS...
 
 stop_all() {  # SIGINT, then SIGTERM after $GRACE s, then SIGKILL; records exit codes in RCS
     local name pid t sig
-    for sig in INT TERM KILL; do
+    for sig in INT TERM "${LAST_SIGNAL:-KILL}"; do
         local alive=()
         for name in "${ORDER[@]}"; do
             [[ "$name" == hive ]] && continue
@@ -170,7 +170,8 @@ for ((k = 0; k < SHARDS; k++)); do
 done
 start hive hive_supervisor hive_supervisor_node --ros-args --params-file "$CFG_HIVE" -p "scenario:=$SCENARIO" \
     -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" "${HIVE_EXTRA[@]}"
-echo "run_experiment: started ${ORDER[*]} (pids ${PIDS[*]})"
+PIDLIST=""; for name in "${ORDER[@]}"; do PIDLIST+="$name=${PIDS[$name]} "; done
+echo "run_experiment: started ${PIDLIST% }"
 
 # Stream the hive's log while it runs.
 tail -n +1 -F --pid="${PIDS[hive]}" "$LOG/hive.log" 2>/dev/null | sed -u 's/^/[hive] /' &

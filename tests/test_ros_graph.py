@@ -199,3 +199,42 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
         ex.remove_node(probe)
         probe.destroy_node()
         destroy(ex, nodes)
+
+
+def test_hive_refuses_a_layout_that_is_not_its_scenario(ros_context, tmp_path):
+    """field_world serves the wind field, the hive is configured with the small scenario: exit 2."""
+    import rclpy.executors
+    from rclpy.parameter import Parameter
+
+    from field_world.node import FieldWorldNode
+    from hive_supervisor.node import EXIT_CONFIG, HiveSupervisorNode
+
+    field = FieldWorldNode(context=ros_context, parameter_overrides=[Parameter("scenario", value="wind")])
+    hive = HiveSupervisorNode(context=ros_context, parameter_overrides=[Parameter("scenario", value=SMALL)])
+    ex = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    nodes = {"field": field, "hive": hive}
+    for n in nodes.values():
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, hive.finished.is_set, 30)
+        assert hive.exit_code == EXIT_CONFIG
+    finally:
+        destroy(ex, nodes)
+
+
+def test_hive_gives_up_without_field_world(ros_context, tmp_path):
+    import rclpy.executors
+    from rclpy.parameter import Parameter
+
+    from hive_supervisor.node import EXIT_FAILED, HiveSupervisorNode
+
+    hive = HiveSupervisorNode(context=ros_context, parameter_overrides=[
+        Parameter("scenario", value=SMALL), Parameter("layout_timeout", value=1.0)])
+    ex = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    ex.add_node(hive)
+    try:
+        t0 = time.monotonic()
+        assert spin_until(ex, hive.finished.is_set, 15)
+        assert hive.exit_code == EXIT_FAILED and time.monotonic() - t0 < 10
+    finally:
+        destroy(ex, {"hive": hive})

@@ -81,7 +81,10 @@ def main(args=None) -> int:
     code = 0
     try:
         node = FieldWorldNode()
-        rclpy.spin(node)
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():               # polls, so SIGINT/SIGTERM (context shut down) ends it promptly
+            executor.spin_once(timeout_sec=0.2)
     except ScenarioError as exc:
         print(f"field_world_node: {exc}", file=sys.stderr)
         code = 2

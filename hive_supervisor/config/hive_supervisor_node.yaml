@@ -15,6 +15,7 @@ hive_supervisor_node:
     sortie_timeout: 120.0   # [s] from a broadcast until every shard's upload must be in
     layout_timeout: 60.0    # [s] waiting for field_world's layout service
     out_dir: ""             # where to write params.yaml, result.json, plots, ros_run.json, sorties.tsv ("" = nowhere)
+    plots: true             # write trace.png and visits.png into out_dir
     experiment_id: ""       # "" = <scenario>-seed<seed>-<random>
     robots: 0               # overrides for tests (0 = the scenario's): N
     sortie_duration: 0.0    # t_s [s]

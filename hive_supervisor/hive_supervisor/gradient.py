@@ -21,7 +21,7 @@ Within one sortie the parameters are constant and the macro-continuous model
 
 ``r_v`` is discrete and has no gradient; callers enumerate or perturb it.
 
-The cost of one gradient is about three forward evaluations (:data:`GRADIENT_COST`).
+The cost of one gradient is about four forward evaluations (:data:`GRADIENT_COST`).
 The continuous parameters are ordered ``[v, D, k_hov (1 shared or Q per row), x_B, y_B]``
 (see :func:`continuous_vector`).
 """
@@ -37,8 +37,9 @@ try:  # numba is a project requirement; the numpy fallback is slow but exact
 except Exception:  # pragma: no cover - depends on the environment
     _nb = None
 
-GRADIENT_COST = 3
-"""Cost of one adjoint gradient in units of one macro sortie evaluation (measured ~2.5-3.5x)."""
+GRADIENT_COST = 4
+"""Cost of one forward-with-states + adjoint pass, in units of one macro sortie evaluation
+(measured 3.5-4.5x on the 2-core machine: forward ~1.5x, backward ~2.5x)."""
 
 
 # ------------------------------------------------------------------------------------
@@ -69,7 +70,7 @@ def params_from_continuous(x, switch_row: int, num_rows: int) -> SortieParams:
 # ------------------------------------------------------------------------------------
 # kernels
 # ------------------------------------------------------------------------------------
-def _forward_store_py(a, cW, cE, cS, cN, kf, kh, fly0, n_steps):
+def _forward_store_py(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None):
     ny2, nx2 = a.shape
     F = np.empty((n_steps, ny2, nx2))
     f = fly0.copy()
@@ -112,57 +113,73 @@ def _backward_py(a, cW, cE, cS, cN, kf, kh, F, gk):
 
 
 if _nb is not None:
-    @_nb.njit(cache=True, nogil=True)
-    def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps):  # pragma: no cover - compiled
-        ny2, nx2 = a.shape
-        F = np.empty((n_steps, ny2, nx2))
-        f0 = fly0.copy()
-        h0 = np.zeros_like(f0)
-        f1 = np.zeros_like(f0)
-        h1 = np.zeros_like(f0)
-        acc = np.zeros_like(f0)
+    # Loops are split so that each inner loop vectorises (a store into F inside the
+    # stencil loop, or the accumulations next to the recursion, cost 2-3x).
+    @_nb.njit(cache=True, nogil=True, fastmath=True)
+    def _forward_store_c(C, fly0, n_steps, F):  # pragma: no cover - compiled
+        """``C`` = (a, cW, cE, cS, cN, kf, kh) packed (7, ny+2, nx+2). Fills ``F[n]``
+        (interior cells) with the flying populations for n = 0..n_steps-1; returns their sum."""
+        _, ny2, nx2 = C.shape
+        S0 = np.zeros((2, ny2, nx2))
+        S1 = np.zeros((2, ny2, nx2))
+        acc = np.zeros((ny2, nx2))
+        for iy in range(ny2):
+            for ix in range(nx2):
+                S0[0, iy, ix] = fly0[iy, ix]
         for n in range(n_steps):
-            for iy in range(ny2):
-                for ix in range(nx2):
-                    F[n, iy, ix] = f0[iy, ix]
             for iy in range(1, ny2 - 1):
                 for ix in range(1, nx2 - 1):
-                    f = f0[iy, ix]
-                    h = h0[iy, ix]
-                    f1[iy, ix] = (a[iy, ix] * f + cW[iy, ix] * f0[iy, ix - 1] + cE[iy, ix] * f0[iy, ix + 1]
-                                  + cS[iy, ix] * f0[iy - 1, ix] + cN[iy, ix] * f0[iy + 1, ix] + kf[iy, ix] * h)
-                    h1[iy, ix] = h - kf[iy, ix] * h + kh[iy, ix] * f
-                    acc[iy, ix] += f
-            f0, f1 = f1, f0
-            h0, h1 = h1, h0
-        return F, acc
+                    f = S0[0, iy, ix]
+                    h = S0[1, iy, ix]
+                    S1[0, iy, ix] = (C[0, iy, ix] * f + C[1, iy, ix] * S0[0, iy, ix - 1]
+                                     + C[2, iy, ix] * S0[0, iy, ix + 1] + C[3, iy, ix] * S0[0, iy - 1, ix]
+                                     + C[4, iy, ix] * S0[0, iy + 1, ix] + C[5, iy, ix] * h)
+                    S1[1, iy, ix] = h - C[5, iy, ix] * h + C[6, iy, ix] * f
+                for ix in range(1, nx2 - 1):
+                    F[n, iy, ix] = S0[0, iy, ix]
+                    acc[iy, ix] += S0[0, iy, ix]
+            S0, S1 = S1, S0
+        return acc
 
-    @_nb.njit(cache=True, nogil=True)
-    def _backward_nb(a, cW, cE, cS, cN, kf, kh, F, gk):  # pragma: no cover - compiled
+    @_nb.njit(cache=True, nogil=True, fastmath=True)
+    def _backward_c(C, F, gk):  # pragma: no cover - compiled
+        """Adjoint sweep from ``lambda_T = 0``; returns the sums ``P`` (6, ny+2, nx+2):
+        own, east, west, north, south neighbour's fly adjoint and own hover adjoint,
+        each times the cell's ``fly_n``, summed over n."""
         n_steps, ny2, nx2 = F.shape
-        l0 = np.zeros((ny2, nx2))
-        m0 = np.zeros((ny2, nx2))
-        l1 = np.zeros((ny2, nx2))
-        m1 = np.zeros((ny2, nx2))
+        L0 = np.zeros((2, ny2, nx2))
+        L1 = np.zeros((2, ny2, nx2))
         P = np.zeros((6, ny2, nx2))
         for n in range(n_steps - 1, -1, -1):
             for iy in range(1, ny2 - 1):
                 for ix in range(1, nx2 - 1):
                     f = F[n, iy, ix]
-                    lc = l0[iy, ix]
-                    P[0, iy, ix] += lc * f
-                    P[1, iy, ix] += l0[iy, ix + 1] * f
-                    P[2, iy, ix] += l0[iy, ix - 1] * f
-                    P[3, iy, ix] += l0[iy + 1, ix] * f
-                    P[4, iy, ix] += l0[iy - 1, ix] * f
-                    P[5, iy, ix] += m0[iy, ix] * f
-                    l1[iy, ix] = (a[iy, ix] * lc + cW[iy, ix + 1] * l0[iy, ix + 1] + cE[iy, ix - 1] * l0[iy, ix - 1]
-                                  + cS[iy + 1, ix] * l0[iy + 1, ix] + cN[iy - 1, ix] * l0[iy - 1, ix]
-                                  + kh[iy, ix] * m0[iy, ix] + gk[iy, ix])
-                    m1[iy, ix] = kf[iy, ix] * lc + (1.0 - kf[iy, ix]) * m0[iy, ix]
-            l0, l1 = l1, l0
-            m0, m1 = m1, m0
+                    P[0, iy, ix] += L0[0, iy, ix] * f
+                    P[1, iy, ix] += L0[0, iy, ix + 1] * f
+                    P[2, iy, ix] += L0[0, iy, ix - 1] * f
+                    P[3, iy, ix] += L0[0, iy + 1, ix] * f
+                    P[4, iy, ix] += L0[0, iy - 1, ix] * f
+                    P[5, iy, ix] += L0[1, iy, ix] * f
+                for ix in range(1, nx2 - 1):
+                    lc = L0[0, iy, ix]
+                    lh = L0[1, iy, ix]
+                    L1[0, iy, ix] = (C[0, iy, ix] * lc + C[1, iy, ix + 1] * L0[0, iy, ix + 1]
+                                     + C[2, iy, ix - 1] * L0[0, iy, ix - 1] + C[3, iy + 1, ix] * L0[0, iy + 1, ix]
+                                     + C[4, iy - 1, ix] * L0[0, iy - 1, ix] + C[6, iy, ix] * lh + gk[iy, ix])
+                    L1[1, iy, ix] = C[5, iy, ix] * lc + (1.0 - C[5, iy, ix]) * lh
+            L0, L1 = L1, L0
         return P
+
+    def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None):
+        C = np.ascontiguousarray(np.stack([a, cW, cE, cS, cN, kf, kh]))
+        if F is None or F.shape != (n_steps,) + a.shape:
+            F = np.empty((n_steps,) + a.shape)
+        acc = _forward_store_c(C, np.ascontiguousarray(fly0), n_steps, F)
+        return F, acc
+
+    def _backward_nb(a, cW, cE, cS, cN, kf, kh, F, gk):
+        C = np.ascontiguousarray(np.stack([a, cW, cE, cS, cN, kf, kh]))
+        return _backward_c(C, F, np.ascontiguousarray(gk))
 else:  # pragma: no cover
     _forward_store_nb = _forward_store_py
     _backward_nb = _backward_py
@@ -196,6 +213,7 @@ class SortieAdjoint:
             self.fd_steps.update(fd_steps)
         q = self.layout.num_rows
         self.names = continuous_names(q, self.shared_k_hov)
+        self._pool = []
 
     # -------------------------------------------------------------------------------
     def _kernels(self):
@@ -249,14 +267,16 @@ class SortieAdjoint:
         fwd, _ = self._kernels()
         m = self.model
         p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
-        F, acc_pad = fwd(*coeffs, fly0, n_steps)
+        buf = self._pool.pop() if self._pool else None
+        F, acc_pad = fwd(*coeffs, fly0, n_steps, buf)
         acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
         visits = m._aggregate(dt * st.k_hov * acc)
         return visits, (p, st, dt, coeffs, F, acc)
 
     def backward(self, state, dL_dV) -> np.ndarray:
         """Gradient of ``L = sum_i dL_dV[i] V_i`` wrt the continuous parameters
-        (:attr:`names` order), from the ``state`` of :meth:`forward`."""
+        (:attr:`names` order), from the ``state`` of :meth:`forward`. The state is
+        consumed (its buffer is recycled): call ``backward`` once per ``forward``."""
         _, bwd = self._kernels()
         m = self.model
         p, st, dt, coeffs, F, acc = state
@@ -265,6 +285,8 @@ class SortieAdjoint:
         g_int = g[m._parent] if m.refine > 1 else g
         g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
         P = bwd(a, cW, cE, cS, cN, kf, kh, F, np.ascontiguousarray(kh * g_pad))
+        if len(self._pool) < 8:
+            self._pool.append(F)     # reuse the state buffer (avoids page faults on 24 MB)
         cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
         S0, SE, SW, SN, SS, SH = (cut(P[k]) for k in range(6))
         # sensitivities to the stencil entries: rate i->j moves dt*rate*fly_n[i] from i to j

@@ -26,6 +26,11 @@ the broadcast); ``layout_timeout`` (s); ``out_dir`` (empty = no files); ``experi
 (empty = generated); overrides ``robots`` / ``sortie_duration`` / ``sorties`` (0 = the
 scenario's; for tests).
 
+Status (``hive/status``, ``HiveStatus``): ``broadcast`` (planning / sending sortie ``j``;
+``j = 0`` while waiting for the layout), ``waiting`` (for the uploads of sortie ``j``),
+``done``, ``failed`` (``message`` says why, e.g. the missing shards); ``f1..f3`` are the
+metrics of the visits recorded so far (NaN before the first upload).
+
 QoS (see docs/ROS.md): broadcasts reliable + transient-local depth 1 (a late shard gets
 the current sortie); uploads reliable + keep-all + transient-local (never dropped);
 status reliable + transient-local depth 1 (the final status is latched).
@@ -40,7 +45,6 @@ duplicate is ignored.
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import threading
@@ -75,7 +79,7 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Re
 #: Planner budget (macro evaluations per plan call) the node uses when ``budget`` is 0:
 #: sized so that the built-in wind scenario's 5 closed-loop sorties finish well within
 #: 5 minutes on a 2-core machine (see docs/ROS.md for the measurement).
-DEFAULT_NODE_BUDGET = 400
+DEFAULT_NODE_BUDGET = 1500
 
 DEFAULTS = {
     "scenario": "wind",
@@ -95,6 +99,7 @@ DEFAULTS = {
     "robots": 0,               # overrides (0 = scenario)
     "sortie_duration": 0.0,
     "sorties": 0,
+    "plots": True,             # write trace.png and visits.png with the results
 }
 
 EXIT_OK = 0
@@ -154,7 +159,7 @@ class HiveSupervisorNode(Node):
         self.result = None                # what the results writer returned
         self._cond = threading.Condition()
         self._stop = threading.Event()
-        self._state = "starting"
+        self._state = "broadcast"
         self._t0 = time.monotonic()
 
         self.broadcast_pub = self.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
@@ -182,6 +187,11 @@ class HiveSupervisorNode(Node):
         with self._cond:
             self._cond.notify_all()
 
+    @property
+    def state(self) -> str:
+        """The last published status state (broadcast, waiting, done, failed)."""
+        return self._state
+
     def _publish_status(self, state, sortie_index, metrics=None, message=""):
         self._state = state
         self.status_pub.publish(status_msg(experiment_id=self.experiment_id, state=state, sortie_index=sortie_index,
@@ -193,7 +203,11 @@ class HiveSupervisorNode(Node):
         up = upload_from_msg(msg)
         with self._cond:
             if self.collector is None:
-                reason = ("sortie_index", f"sortie {up.sortie_index} was not broadcast yet (no sortie opened)")
+                if up.experiment_id != self.experiment_id:
+                    reason = ("experiment_id", f"unknown experiment {up.experiment_id!r} (this hive runs "
+                                               f"{self.experiment_id!r})")
+                else:
+                    reason = ("sortie_index", f"sortie {up.sortie_index} was not broadcast yet (no sortie opened)")
                 self.rejections.append(reason)
                 self.get_logger().warning(f"rejected upload from shard {up.shard_index}: {reason[0]}: {reason[1]}")
                 return
@@ -249,7 +263,7 @@ class HiveSupervisorNode(Node):
         code = EXIT_FAILED
         message = ""
         try:
-            self._publish_status("starting", 0, message="waiting for the field layout")
+            self._publish_status("broadcast", 0, message="waiting for the field layout")
             layout = self._get_layout()
             if not layout.same_as(self.scenario.layout):
                 raise HiveError(f"the layout served on {LAYOUT_SERVICE} ({layout.nx} x {layout.ny} cells, "
@@ -260,7 +274,10 @@ class HiveSupervisorNode(Node):
             self.layout = layout
             self.get_logger().info(f"layout from {LAYOUT_SERVICE}: {layout.nx} x {layout.ny} cells, "
                                    f"Q={layout.num_rows} (matches scenario {self.scenario.name!r})")
-            self.strategy = self._build_strategy()
+            try:
+                self.strategy = self._build_strategy()
+            except ValueError as exc:      # unknown strategy/optimizer/scheme/..., bad combination
+                raise HiveError(f"bad parameters: {exc}", EXIT_CONFIG) from None
             with self._cond:
                 self.collector = UploadCollector(experiment_id=self.experiment_id, nx=layout.nx, ny=layout.ny,
                                                  shard_count=self.shard_count,
@@ -302,10 +319,13 @@ class HiveSupervisorNode(Node):
         st = self.strategy
         j = st.sortie_index
         t_plan = time.monotonic()
-        self._publish_status("planning", j, st.metrics_so_far() if j > 1 else None, f"planning sortie {j}")
+        so_far = st.metrics_so_far() if j > 1 else None
+        self._publish_status("broadcast", j, so_far, f"planning sortie {j}")
         params = st.next_sortie()
         plan_s = time.monotonic() - t_plan
-        self.get_logger().info(f"sortie {j}/{self.sortie_count}: {_fmt_params(params)} (planned in {plan_s:.2f} s)")
+        drift = st.records[j - 1].drift_estimate
+        self.get_logger().info(f"sortie {j}/{self.sortie_count}: {_fmt_params(params)} (planned in {plan_s:.2f} s"
+                               + (f", drift estimate ({drift[0]:.2f}, {drift[1]:.2f}) ft/s" if drift else "") + ")")
         sw = self.scenario.swarm
         b = Broadcast.from_params(params, experiment_id=self.experiment_id, sortie_index=j,
                                   sortie_count=self.sortie_count, robot_count=sw.robots, shard_count=self.shard_count,
@@ -315,7 +335,7 @@ class HiveSupervisorNode(Node):
             self.collector.open_sortie(j, robot_count=sw.robots)
         t_bc = time.monotonic()
         self.broadcast_pub.publish(broadcast_to_msg(b, stamp=self.get_clock().now().to_msg()))
-        self._publish_status("waiting", j, message=f"sortie {j} broadcast; waiting for {self.shard_count} shard(s)")
+        self._publish_status("waiting", j, so_far, f"sortie {j} broadcast; waiting for {self.shard_count} shard(s)")
         with self._cond:
             self._cond.wait_for(lambda: self.collector.complete or self._stop.is_set(), timeout=timeout)
             missing = self.collector.missing_shards()
@@ -339,7 +359,6 @@ class HiveSupervisorNode(Node):
         self.get_logger().info(f"sortie {j}/{self.sortie_count} done: {total.sum():.0f} visits from "
                                f"{self.shard_count} shard(s) in {wait_s:.2f} s; so far f1={m['f1']:.4f} "
                                f"f2={m['f2']:.4f} f3={m['f3']:.1f}")
-        self._publish_status("broadcast" if j < self.sortie_count else "waiting", j, m, f"sortie {j} recorded")
 
     # ---------------------------------------------------------------------------------
     def _write_results(self, *, status, message=""):
@@ -349,7 +368,7 @@ class HiveSupervisorNode(Node):
         os.makedirs(out, exist_ok=True)
         if status == "done":
             self.result = self.result_dict()
-            _write_optimize_results(out, self.scenario, self.strategy, self.result)
+            _write_optimize_results(out, self.scenario, self.strategy, self.result, plots=self.config["plots"])
         info = {
             "experiment_id": self.experiment_id,
             "status": status,
@@ -437,44 +456,71 @@ class HiveSupervisorNode(Node):
         }
 
 
-def _jsonable(obj):
-    from bee_agent.params import SortieParams
+def _write_optimize_results(out_dir, scenario, strategy, closed, *, plots=True):
+    """Write the files of ``pollinate optimize --strategy closed --out DIR`` for this run.
 
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, SortieParams):
-        return obj.to_mapping()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def _write_optimize_results(out_dir, scenario, strategy, result):
-    """The result files of ``pollinate optimize --out`` for this run: the offline module's
-    writer when it offers one, else params.yaml + result.json written here."""
+    ``closed`` is :meth:`HiveSupervisorNode.result_dict` (the shape of
+    :func:`hive_supervisor.offline.run_closed_loop_in_process`). When the offline side
+    offers a writer (``offline.write_closed_loop_results``) it is used; otherwise the
+    closed-loop branch of :func:`hive_supervisor.cli.optimize.optimize_scenario` is
+    followed here with its own helpers: ``params.yaml``, ``result.json``, ``trace.png``,
+    ``visits.png``. There is no micro-model validation (``validation_runs`` 0): the
+    hive does not know the wind, it only has the uploads."""
     from . import offline
 
-    writer = getattr(offline, "write_results", None)
+    writer = getattr(offline, "write_closed_loop_results", None)
     if writer is not None:
-        return writer(out_dir, scenario, strategy, result)
+        return writer(out_dir, scenario, strategy, closed, plots=plots)
+
     from bee_agent.params import dump_params_file
 
+    from .cli.common import write_json
+    from .cli.optimize import _figures, _plain
+    from .evaluation import evaluate_macro
+
+    settings = dict(getattr(strategy, "settings", {}) or {})
+    scheme = settings.get("scheme", "paper")
+    accounting = settings.get("accounting", "cumulative")
+    optimizer = settings.get("optimizer", "")
+    n = int(closed["robots"])
+    params = list(closed["params"])
+    traces = [r.extra.get("trace", []) for r in strategy.records]
+    est = strategy.drift_estimator
+    result = {"scenario": scenario.name, "scenario_source": scenario.source, "settings": settings,
+              "robots": n, "sorties": scenario.objective.sorties, "validation_runs": 0,
+              "transport": "ros2", "experiment_id": closed.get("experiment_id")}
+    result["evaluations"] = int(sum(int(r.extra.get("evaluations", 0)) for r in strategy.records))
+    result["closed_loop"] = {
+        "true_wind": closed["true_wind"],
+        "final_drift_estimate": closed["final_drift_estimate"],
+        "final_micro_metrics": closed["final_metrics"],
+        "shard_count": closed["shard_count"],
+        "wall_time": closed["wall_time"],
+        "estimator_evaluations": None if est is None else int(est.evaluations),
+        "sorties": [{k: v for k, v in s.items() if k not in ("predicted_visits",)} for s in closed["sorties"]],
+    }
+    result["wall_time_optimization"] = float(sum(s["plan_wall_time"] for s in closed["sorties"]))
+    result["params"] = [p.to_mapping() for p in params]
+    macro = evaluate_macro(scenario, params, scheme=scheme, accounting=accounting, robots=n)
+    result["macro"] = {k: macro[k] for k in ("f1", "f2", "f3", "cultivar_mean_visits", "per_sortie_total_visits")}
+    if "cultivar_ratio" in macro:
+        result["macro"]["cultivar_ratio"] = macro["cultivar_ratio"]
+    result["macro"]["note"] = ("closed loop: macro metrics of the flown parameter sequence re-evaluated "
+                               "open loop, without wind")
+    result["trace"] = traces
+    result["wall_time"] = closed["wall_time"]
     os.makedirs(out_dir, exist_ok=True)
-    final = result["final_metrics"]
-    dump_params_file(os.path.join(out_dir, "params.yaml"), strategy.params_list(),
-                     name=f"{scenario.name}-{strategy.mode}-ros2",
-                     description=f"parameters flown over ROS 2 (experiment {result['experiment_id']})",
-                     metrics={k: float(final[k]) for k in ("f1", "f2", "f3")})
-    doc = {"scenario": scenario.name, "settings": getattr(strategy, "settings", {}), **result}
-    with open(os.path.join(out_dir, "result.json"), "w", encoding="utf-8") as fh:
-        json.dump(_jsonable(doc), fh, indent=1)
-        fh.write("\n")
+    summary = {f"macro_{k}": float(result["macro"][k]) for k in ("f1", "f2", "f3")}
+    summary.update({f"closed_loop_{k}": float(closed["final_metrics"][k]) for k in ("f1", "f2", "f3")})
+    dump_params_file(os.path.join(out_dir, "params.yaml"), params,
+                     name=f"{scenario.name}-{strategy.mode}-{optimizer}",
+                     description=f"hive_supervisor_node (ROS 2) --scenario {scenario.name} --strategy "
+                                 f"{strategy.mode} --optimizer {optimizer} --seed {closed['seed']} (N={n}, "
+                                 f"{closed['shard_count']} shard(s), {scheme}, {accounting})",
+                     metrics=summary)
+    write_json(os.path.join(out_dir, "result.json"), _plain(result))
+    if plots:
+        _figures(scenario, result, macro, None, closed, traces, strategy, out_dir)
     return result
 
 

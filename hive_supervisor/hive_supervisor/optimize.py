@@ -48,7 +48,7 @@ from .gradient import GRADIENT_COST, SortieAdjoint, continuous_names, params_fro
 
 OPTIMIZERS = ("metropolis", "adjoint")
 
-DEFAULT_BUDGET = {"metropolis": 6000, "adjoint": 2500}
+DEFAULT_BUDGET = {"metropolis": 6000, "adjoint": 3000}
 """Default budgets in macro evaluations (single-sortie solves), per ``plan`` call."""
 
 
@@ -260,13 +260,15 @@ class Metropolis:
     Options: ``step`` (Gaussian step, fraction of each range, default 0.05),
     ``row_move_prob`` (probability that ``r_v`` of a sortie moves by one row, default
     0.2), ``schedule`` (see :func:`temperature`), ``initial`` ("center" or a list of
-    SortieParams).
+    SortieParams), ``time_limit`` (seconds; stops early when exceeded -- for
+    same-wall-time comparisons only, it makes the result depend on the machine).
     """
 
     name = "metropolis"
 
     def __init__(self, *, step: float = 0.05, row_move_prob: float = 0.2, schedule: dict | None = None,
-                 initial="center"):
+                 initial="center", time_limit: float | None = None):
+        self.time_limit = None if time_limit is None else float(time_limit)
         self.step = float(step)
         self.row_move_prob = float(row_move_prob)
         self.schedule = dict(schedule or {"kind": "geometric"})
@@ -296,7 +298,11 @@ class Metropolis:
         trace = [{"iteration": 0, "evaluations": evaluator.count - start, "f": f, "best": f,
                   "accepted": True, "temperature": None, "y_B": [p.beacon_y for p in plist]}]
         accepted = 0
+        t_start = time.perf_counter()
         for k in range(iters):
+            if self.time_limit is not None and time.perf_counter() - t_start > self.time_limit:
+                iters = k
+                break
             T = temperature(self.schedule, k, iters, objective.metric)
             U2 = space.reflect(U + self.step * rng.standard_normal(U.shape))
             moves = rng.random(n) < self.row_move_prob
@@ -322,26 +328,51 @@ class Metropolis:
 # ------------------------------------------------------------------------------------
 # library + combination + adjoint refinement
 # ------------------------------------------------------------------------------------
-class AdjointSearch:
-    """Library of single-sortie maps, best combination, then L-BFGS-B with adjoint gradients.
+class _BudgetExhausted(Exception):
+    """Raised inside an objective callback when the evaluation budget is spent."""
 
-    Options: ``library_fraction`` (share of the budget spent on the library, default
-    0.35), ``restarts`` (combination-search restarts, default 8), ``refine_top``
-    (distinct combinations refined, default 2), ``widths`` (surrogate widths in
-    units of the mean target, annealed; default (0.1, 0.05, 0.02)), ``row_rounds``
-    (rounds of discrete ``r_v`` moves, default 2).
+
+class AdjointSearch:
+    """Library of single-sortie maps, best combination, then adjoint-gradient refinement.
+
+    ``mode="blocks"`` (default) refines one sortie at a time (block coordinates: the
+    other sorties' visits are a fixed background, so each block is a 5-D problem for a
+    shared ``k_hov``, ``Q + 4``-D otherwise), by L-BFGS-B from several starts -- the
+    current choice and the best-scoring library entries for that slot -- and adds every
+    refined map to the library, so that the next combination search can re-assign
+    sorties (column generation). ``mode="joint"`` refines all sorties at once.
+
+    Options: ``library_fraction`` (share of the budget spent on the quasi-random library,
+    default 0.25), ``restarts`` (combination-search restarts, default 8), ``widths``
+    (surrogate widths as fractions of the mean target, annealed one per cycle; default
+    (0.1, 0.05, 0.03, 0.02)), ``starts`` (block starts per slot, default 3),
+    ``block_iterations`` (L-BFGS-B iterations per start, default 10), ``polish``
+    (share of the budget kept for a final joint refinement, default 0.15),
+    ``refine_top`` / ``row_rounds`` (joint mode: combinations refined, rounds of r_v moves).
     """
 
     name = "adjoint"
 
-    def __init__(self, *, library_fraction: float = 0.35, restarts: int = 8, refine_top: int = 2,
-                 widths=(0.1, 0.05, 0.02), row_rounds: int = 2, initial=None):
+    def __init__(self, *, mode: str = "blocks", library_fraction: float = 0.25, restarts: int = 8,
+                 refine_top: int = 2, widths=(0.1, 0.05, 0.03, 0.02), row_rounds: int = 2, starts: int = 3,
+                 block_iterations: int = 10, polish: float = 0.15, initial=None):
+        if mode not in ("blocks", "joint"):
+            raise ValueError(f"AdjointSearch mode {mode!r}: expected 'blocks' or 'joint'")
+        self.mode = mode
         self.library_fraction = float(library_fraction)
         self.restarts = int(restarts)
         self.refine_top = int(refine_top)
         self.widths = tuple(widths)
         self.row_rounds = int(row_rounds)
+        self.starts = int(starts)
+        self.block_iterations = int(block_iterations)
+        self.polish = float(polish)
         self.initial = initial
+
+    @staticmethod
+    def _width(objective, wfrac):
+        t = objective.target[objective.target > 0]
+        return max(float(wfrac) * (float(np.mean(t)) if t.size else 1.0), 1e-6)
 
     # ---- library -------------------------------------------------------------------
     @staticmethod
@@ -376,16 +407,19 @@ class AdjointSearch:
         scale = 1.0 if objective.metric != "f3" else 0.0
         return f + 1e-3 * scale * s
 
-    def combine(self, objective: Objective, lib_maps: np.ndarray, rng, width: float):
-        """Coordinate-exchange search for the best ``n``-tuple of library maps.
+    def combine(self, objective: Objective, lib_maps: np.ndarray, rng, width: float, start=None):
+        """Coordinate-exchange search for the best ``n``-tuple of library maps (from a
+        greedy start, ``start`` if given, and random restarts).
 
         Returns a list of (score, index tuple), best first, distinct tuples.
         """
         n, L = objective.n, lib_maps.shape[0]
         w = objective.weights
         found = {}
-        for rep in range(max(1, self.restarts)):
-            if rep == 0:   # greedy
+        for rep in range(max(1, self.restarts) + (start is not None)):
+            if start is not None and rep == max(1, self.restarts):
+                idx = list(start)
+            elif rep == 0:   # greedy
                 idx = []
                 V = objective.base.copy()
                 for j in range(n):
@@ -415,12 +449,11 @@ class AdjointSearch:
     def refine(self, space, evaluator, objective, U, R, budget_end, record):
         """Anneal the surrogate width, L-BFGS-B at each width, discrete r_v moves between."""
         n = objective.n
-        mean_t = float(np.mean(objective.target[objective.target > 0]))
         U = np.array(U, dtype=float)
         R = np.array(R, dtype=int)
         for round_ in range(max(1, self.row_rounds)):
             for wfrac in self.widths:
-                width = wfrac * mean_t if objective.metric != "f3" else max(wfrac * 20.0, 0.5)
+                width = self._width(objective, wfrac)
                 if evaluator.count + n * GRADIENT_COST > budget_end:
                     return U, R
                 U = self._lbfgs(space, evaluator, objective, U, R, width, budget_end, record)
@@ -431,8 +464,12 @@ class AdjointSearch:
     def _lbfgs(self, space, evaluator, objective, U, R, width, budget_end, record):
         n, d = U.shape
         scale = space.span
+        per_call = n * GRADIENT_COST
+        best = {"s": -np.inf, "z": U.ravel().copy()}
 
         def fun(z):
+            if evaluator.count + per_call > budget_end:
+                raise _BudgetExhausted
             Z = np.clip(z.reshape(n, d), 0.0, 1.0)
             plist = [space.to_params(Z[j], R[j]) for j in range(n)]
             fwd = [evaluator.forward(p) for p in plist]
@@ -442,15 +479,19 @@ class AdjointSearch:
             grads = [evaluator.backward(fwd[j][1], objective.weights[j] * dS) * scale for j in range(n)]
             del fwd
             record(plist, maps)
+            if s > best["s"]:
+                best.update(s=s, z=Z.ravel().copy())
             return -s, -np.concatenate(grads)
 
-        per_call = n * GRADIENT_COST
         maxfun = int((budget_end - evaluator.count) // per_call)
         if maxfun < 2:
             return U
-        res = minimize(fun, U.ravel(), jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * (n * d),
-                       options={"maxfun": maxfun, "maxiter": maxfun, "ftol": 1e-10, "gtol": 1e-9})
-        return np.clip(res.x.reshape(n, d), 0.0, 1.0)
+        try:
+            minimize(fun, U.ravel(), jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * (n * d),
+                     options={"maxfun": maxfun, "maxiter": maxfun, "ftol": 1e-10, "gtol": 1e-9})
+        except _BudgetExhausted:
+            pass
+        return np.clip(best["z"].reshape(n, d), 0.0, 1.0)
 
     def _row_moves(self, space, evaluator, objective, U, R, budget_end, record):
         """For each sortie, re-choose r_v among all rows (others fixed), by the exact metric."""
@@ -473,6 +514,90 @@ class AdjointSearch:
             maps[j] = cmaps[k]
             record([space.to_params(U[i], R[i]) for i in range(n)], maps)
         return U, R
+
+    # ---- block coordinates ---------------------------------------------------------
+    def _block(self, space, evaluator, objective, V_rest, j, start, width, budget_end):
+        """L-BFGS-B on sortie ``j`` alone from ``start = (u, r)``; returns (params, map, u)."""
+        w = objective.weights[j]
+        u0, r = start
+        best = {"s": -np.inf, "p": None, "v": None, "u": None}
+
+        def fun(z):
+            if evaluator.count + GRADIENT_COST > budget_end:
+                raise _BudgetExhausted
+            z = np.clip(z, 0.0, 1.0)
+            p = space.to_params(z, r)
+            v, st = evaluator.forward(p)
+            s, dS = surrogate(objective.metric, V_rest + w * v, objective.target, width=width)
+            g = evaluator.backward(st, w * dS) * space.span
+            if s > best["s"]:
+                best.update(s=s, p=p, v=v, u=z.copy())
+            return -s, -g
+
+        try:
+            minimize(fun, np.asarray(u0, dtype=float), jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * space.dim,
+                     options={"maxiter": self.block_iterations, "maxfun": self.block_iterations + 4,
+                              "ftol": 1e-12, "gtol": 1e-10})
+        except _BudgetExhausted:
+            pass
+        if best["p"] is None:
+            return None
+        return best["p"], best["v"], best["u"]
+
+    def _run_blocks(self, space, evaluator, objective, lib_params, lib_maps, idx, rng, budget_end, record):
+        n, w = objective.n, objective.weights
+        lib_params = list(lib_params)
+        lib_maps = [m for m in lib_maps]
+        idx = list(idx)
+        polish_budget = int(self.polish * (budget_end - evaluator.count)) if n > 1 else 0
+        block_end = budget_end - polish_budget
+        cycle = 0
+        while evaluator.count + 2 * GRADIENT_COST <= block_end:
+            width = self._width(objective, self.widths[min(cycle, len(self.widths) - 1)])
+            for j in range(n):
+                if evaluator.count + 2 * GRADIENT_COST > block_end:
+                    break
+                maps = np.stack([lib_maps[i] for i in idx])
+                V_rest = objective.total(maps) - w[j] * maps[j]
+                L = np.stack(lib_maps)
+                sc = self._score(objective, V_rest[None, :] + w[j] * L, width)
+                order = [idx[j]] + [int(k) for k in np.argsort(-sc, kind="stable") if int(k) != idx[j]]
+                starts = order[:max(1, self.starts)]
+                for k in starts:
+                    out = self._block(space, evaluator, objective, V_rest, j, space.from_params(lib_params[k]),
+                                      width, block_end)
+                    if out is None:
+                        break
+                    p, v, _ = out
+                    lib_params.append(p)
+                    lib_maps.append(np.asarray(v))
+                    # the neighbouring rows of the refined sortie (cheap discrete moves)
+                    for dr in (-1, 1):
+                        r2 = p.switch_row + dr
+                        if space.r_lo <= r2 <= space.r_hi and evaluator.count + 1 <= block_end:
+                            u2, _ = space.from_params(p)
+                            p2 = space.to_params(u2, r2)
+                            lib_params.append(p2)
+                            lib_maps.append(np.asarray(evaluator.visits([p2])[0]))
+                L = np.stack(lib_maps)
+                sc = self._score(objective, V_rest[None, :] + w[j] * L, width)
+                k = int(np.argmax(sc))
+                if sc[k] > sc[idx[j]]:
+                    idx[j] = k
+                record([lib_params[i] for i in idx], np.stack([lib_maps[i] for i in idx]))
+            # re-assign sorties over the enlarged library (no model evaluations)
+            L = np.stack(lib_maps)
+            combos = self.combine(objective, L, rng, width, start=idx)
+            if combos and combos[0][0] > float(self._score(objective, objective.total(L[idx])[None, :], width)[0]):
+                idx = list(combos[0][1])
+            record([lib_params[i] for i in idx], L[idx])
+            cycle += 1
+        if polish_budget > 0 and evaluator.count + n * GRADIENT_COST * 2 <= budget_end:
+            U = np.stack([space.from_params(lib_params[i])[0] for i in idx])
+            R = np.array([lib_params[i].switch_row for i in idx], dtype=int)
+            width = self._width(objective, self.widths[-1])
+            record.stage = "polish"
+            self._lbfgs(space, evaluator, objective, U, R, width, budget_end, record)
 
     # ---- driver ----------------------------------------------------------------------
     def run(self, space: ParamSpace, evaluator: Evaluator, objective: Objective, budget: int, rng,
@@ -506,20 +631,23 @@ class AdjointSearch:
                 progress(evaluator.count - start, best["f"])
         lib_maps = np.concatenate(lib_maps)
         record.stage = "combination"
-        width0 = objective.default_width() if objective.metric != "f3" else 1.0
+        width0 = self._width(objective, self.widths[0])
         combos = self.combine(objective, lib_maps, rng, width0)
-        for s, idx in combos[:1]:
-            record([lib_params[i] for i in idx], lib_maps[list(idx)])
+        record([lib_params[i] for i in combos[0][1]], lib_maps[list(combos[0][1])])
         record.stage = "adjoint"
-        tops = combos[:max(1, self.refine_top)]
-        remaining = budget_end - evaluator.count
-        for t, (s, idx) in enumerate(tops):
-            share_end = evaluator.count + remaining // len(tops) if t < len(tops) - 1 else budget_end
-            U = np.stack([space.from_params(lib_params[i])[0] for i in idx])
-            R = np.array([lib_params[i].switch_row for i in idx], dtype=int)
-            self.refine(space, evaluator, objective, U, R, share_end, record)
+        if self.mode == "blocks":
+            self._run_blocks(space, evaluator, objective, lib_params, lib_maps, combos[0][1], rng, budget_end, record)
+        else:
+            tops = combos[:max(1, self.refine_top)]
+            remaining = budget_end - evaluator.count
+            for t, (s, idx) in enumerate(tops):
+                share_end = evaluator.count + remaining // len(tops) if t < len(tops) - 1 else budget_end
+                U = np.stack([space.from_params(lib_params[i])[0] for i in idx])
+                R = np.array([lib_params[i].switch_row for i in idx], dtype=int)
+                self.refine(space, evaluator, objective, U, R, share_end, record)
         return {"params": best["params"], "maps": best["maps"], "best_f": best["f"], "trace": trace,
-                "library_size": len(lib_params), "combination_f": combos[0][0] if combos else None}
+                "library_size": len(lib_params), "combination_f": float(objective.value(lib_maps[list(combos[0][1])])),
+                "mode": self.mode}
 
 
 # ------------------------------------------------------------------------------------

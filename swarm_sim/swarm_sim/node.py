@@ -164,6 +164,21 @@ class SwarmSimNode(Node):
                                                    BROADCAST_QOS)
         self.get_logger().info(f"layout: {layout.nx} x {layout.ny} cells, Q={layout.num_rows}; listening on "
                                f"{SORTIE_TOPIC}")
+        self._worker.submit(self._warm_up)
+
+    def _warm_up(self):
+        """Worker thread, once: load/compile the micro model's kernels (a one-robot,
+        one-step sortie) while the hive is still planning sortie 1. Uses no RNG stream of
+        any experiment, so it changes no result."""
+        try:
+            from bee_agent.params import SortieParams
+
+            q = self.layout.num_rows
+            model = MicroModel(self.layout, k_fly=0.2, sortie_duration=0.05, dt=0.05, wind=self.wind,
+                               boundary=self.config["boundary"], backend=self.config["backend"])
+            model.simulate(SortieParams(1.0, 1.0, [0.5] * q, 0.0, 0.0, 1), 1, seed=0, steps=1)
+        except Exception as exc:  # pragma: no cover - the real sortie will report it
+            self.get_logger().warning(f"micro-model warm-up failed: {exc}")
 
     # ---------------------------------------------------------------------------------
     def _on_broadcast(self, msg):

@@ -1,0 +1,315 @@
+"""``pollinate optimize``: choose the sortie parameters with the macro model, validate them
+in the micro model, and write ``params.yaml``, ``result.json`` and the figures."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+from bee_agent.params import dump_params_file
+from field_world.scenario import load_scenario
+
+from .. import metrics
+from ..optimize import DEFAULT_BUDGET, OPTIMIZERS
+from ..strategy import HORIZONS, MODES
+from .common import add_model_options, add_scenario_option, write_json
+
+
+def add_parser(sub):
+    p = sub.add_parser(
+        "optimize", help="optimise the sortie parameters (open or closed loop) and validate them",
+        description="Optimise the per-sortie parameters P = [p_1..p_beta] for the scenario's objective with "
+                    "the macro model (Section IV), then validate in the micro model: open loop -- the plan "
+                    "is flown --validation-runs times; closed loop -- every sortie is planned from the "
+                    "visits the micro model actually recorded (with the scenario's wind, unknown to the "
+                    "hive). Writes DIR/params.yaml, DIR/result.json, DIR/trace.png and DIR/visits.png.")
+    add_scenario_option(p, required=True)
+    p.add_argument("--strategy", choices=MODES, default=None,
+                   help="open or closed loop (default: the scenario's objective.strategy)")
+    p.add_argument("--optimizer", choices=OPTIMIZERS, default="adjoint",
+                   help="adjoint (library + combination + adjoint-gradient refinement, default) or "
+                        "metropolis (the paper's)")
+    p.add_argument("--budget", type=int, default=None, metavar="EVALS",
+                   help="macro evaluations (single-sortie solves) per plan; default "
+                        + ", ".join(f"{k} {v}" for k, v in DEFAULT_BUDGET.items()))
+    p.add_argument("--seed", type=int, default=0, help="seed of the optimiser and of the micro model (default 0)")
+    p.add_argument("--wind-estimation", action="store_true",
+                   help="closed loop: fit the wind to the uploads before each sortie and plan with it")
+    p.add_argument("--horizon", choices=HORIZONS, default="single",
+                   help="closed loop: optimise the next sortie alone (single, the paper) or all remaining "
+                        "sorties and fly the first (remaining)")
+    add_model_options(p)
+    p.add_argument("--robots", type=int, default=None, metavar="N", help="swarm size (default: the scenario's)")
+    p.add_argument("--shards", type=int, default=1, metavar="K",
+                   help="closed loop: simulate the swarm as K shards (as K simulator nodes would; default 1)")
+    p.add_argument("--validation-runs", type=int, default=30, metavar="R",
+                   help="micro-model runs per sortie to validate the parameters (default 30; 0 = none)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.set_defaults(run=run)
+    return p
+
+
+# ------------------------------------------------------------------------------------
+class Progress:
+    """A tqdm bar on a terminal, plain progress lines otherwise (to stderr)."""
+
+    def __init__(self, total, desc="optimize", stream=None):
+        self.stream = stream or sys.stderr
+        self.total = max(int(total), 1)
+        self.done_before = 0
+        self.last = 0
+        self.best = None
+        self.bar = None
+        self.next_line = 0.1
+        self.t0 = time.perf_counter()
+        if getattr(self.stream, "isatty", lambda: False)():
+            try:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=self.total, desc=desc, unit="eval", file=self.stream, leave=True)
+            except Exception:  # pragma: no cover - tqdm missing
+                self.bar = None
+
+    def __call__(self, evaluations, best):
+        now = self.done_before + int(evaluations)
+        self.best = best
+        if self.bar is not None:
+            self.bar.update(max(0, now - self.last))
+            self.bar.set_postfix(best=f"{best:.4g}")
+        else:
+            while now / self.total >= self.next_line - 1e-12 and self.next_line <= 1.0 + 1e-9:
+                print(f"[optimize] {100 * self.next_line:3.0f}% {now} evaluations, best {best:.4g}, "
+                      f"{time.perf_counter() - self.t0:.1f} s", file=self.stream, flush=True)
+                self.next_line += 0.1
+        self.last = now
+
+    def end_plan(self):
+        self.done_before = self.last
+
+    def message(self, text):
+        if self.bar is not None:
+            self.bar.write(text)
+        else:
+            print(text, file=self.stream, flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _plain(obj):
+    """JSON-ready copy: arrays to lists, SortieParams to mappings, numpy scalars to floats."""
+    from bee_agent.params import SortieParams
+
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items() if not str(k).startswith("_")}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, SortieParams):
+        return obj.to_mapping()
+    return obj
+
+
+# ------------------------------------------------------------------------------------
+def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=None, seed=0, wind_estimation=False,
+                      scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
+                      validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
+                      estimator_scheme=None) -> dict:
+    """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
+
+    Returns the result dictionary (also written to ``out/result.json`` when ``out``).
+    """
+    from ..evaluation import evaluate_macro, evaluate_micro
+    from ..offline import run_closed_loop_in_process
+    from ..planning import build_strategy
+
+    mode = strategy or scenario.objective.strategy
+    n = int(robots or scenario.swarm.robots)
+    beta = scenario.objective.sorties
+    plans = 1 if mode == "open" else beta
+    per_plan = budget if budget is not None else DEFAULT_BUDGET[optimizer]
+    prog = Progress(per_plan * plans, desc=f"optimize {scenario.name}") if progress else None
+    strat = build_strategy(scenario, strategy=mode, optimizer=optimizer, budget=budget, seed=seed,
+                           wind_estimation=wind_estimation, scheme=scheme, accounting=accounting, horizon=horizon,
+                           robots=n, optimizer_options=optimizer_options, progress=prog,
+                           estimator_scheme=estimator_scheme)
+    t0 = time.perf_counter()
+    result = {"scenario": scenario.name, "scenario_source": scenario.source, "settings": dict(strat.settings),
+              "robots": n, "sorties": beta, "validation_runs": int(validation_runs)}
+    target = scenario.layout.target_visits_per_cell
+    if mode == "open":
+        params = [strat.next_sortie()]
+        info = strat.records[0].extra
+        params = list(strat._open_plan)
+        if prog:
+            prog.end_plan()
+        opt_wall = time.perf_counter() - t0
+        traces = [info.get("trace", [])]
+        result["evaluations"] = int(info.get("evaluations", 0))
+        result["optimizer_info"] = {k: v for k, v in info.items() if k != "trace"}
+        closed = None
+    else:
+        def loop_msg(text):
+            if prog:
+                prog.end_plan()
+                prog.message(text)
+
+        closed = run_closed_loop_in_process(scenario, strat, seed=seed, shard_count=shards, robots=n,
+                                            progress=loop_msg)
+        params = list(closed["params"])
+        opt_wall = time.perf_counter() - t0
+        traces = [r.extra.get("trace", []) for r in strat.records]
+        result["evaluations"] = int(sum(int(r.extra.get("evaluations", 0)) for r in strat.records))
+        est = strat.drift_estimator
+        result["closed_loop"] = {
+            "true_wind": closed["true_wind"],
+            "final_drift_estimate": closed["final_drift_estimate"],
+            "final_micro_metrics": closed["final_metrics"],
+            "shard_count": closed["shard_count"],
+            "wall_time": closed["wall_time"],
+            "estimator_evaluations": None if est is None else int(est.evaluations),
+            "sorties": [{k: v for k, v in s.items() if k not in ("predicted_visits",)} for s in closed["sorties"]],
+        }
+    if prog:
+        prog.close()
+    result["wall_time_optimization"] = opt_wall
+    result["params"] = [p.to_mapping() for p in params]
+    macro = evaluate_macro(scenario, params, scheme=scheme, accounting=accounting, robots=n)
+    result["macro"] = {k: macro[k] for k in ("f1", "f2", "f3", "cultivar_mean_visits", "per_sortie_total_visits")}
+    if "cultivar_ratio" in macro:
+        result["macro"]["cultivar_ratio"] = macro["cultivar_ratio"]
+    if mode == "closed":
+        # what the hive predicted for each sortie, from the visits recorded before it
+        result["macro"]["note"] = ("closed loop: macro metrics of the flown parameter sequence re-evaluated "
+                                   "open loop, without wind")
+    micro = None
+    if validation_runs and validation_runs > 0:
+        t1 = time.perf_counter()
+        micro = evaluate_micro(scenario, params, runs=int(validation_runs), seed=seed + 1000003,
+                               accounting=accounting, robots=n)
+        result["micro_validation"] = {
+            "runs": int(validation_runs), "per_run": micro["per_run"],
+            "mean_map_metrics": {k: micro[k] for k in ("f1", "f2", "f3")},
+            "cultivar_mean_visits": micro["cultivar_mean_visits"],
+            "cultivar_ratio": micro.get("cultivar_ratio"),
+            "per_sortie_total_visits": micro["per_sortie_total_visits"],
+            "wind": micro["wind"], "wall_time": time.perf_counter() - t1,
+            "note": ("open-loop replay of the parameters in fresh micro runs" if mode == "closed"
+                     else "the plan flown in independent micro runs"),
+        }
+        if "cultivar_ratio" in micro:
+            ratios = []
+            pr = micro["_per_run_visits"]
+            for r in range(pr.shape[0]):
+                ratios.append(metrics.cultivar_ratio(metrics.objective_visits(pr[r], accounting), scenario.layout,
+                                                     *scenario.layout.cultivars[:2]))
+            result["micro_validation"]["cultivar_ratio_per_run"] = {"mean": float(np.mean(ratios)),
+                                                                   "sd": float(np.std(ratios, ddof=1))
+                                                                   if len(ratios) > 1 else 0.0}
+    result["trace"] = traces[0] if mode == "open" else traces
+    result["wall_time"] = time.perf_counter() - t0
+    if out:
+        os.makedirs(out, exist_ok=True)
+        summary = {f"macro_{k}": float(result["macro"][k]) for k in ("f1", "f2", "f3")}
+        if micro is not None:
+            summary.update({f"micro_{k}_mean": float(micro["per_run"][k]["mean"]) for k in ("f1", "f2", "f3")})
+        if closed is not None:
+            summary.update({f"closed_loop_{k}": float(closed["final_metrics"][k]) for k in ("f1", "f2", "f3")})
+        dump_params_file(os.path.join(out, "params.yaml"), params,
+                         name=f"{scenario.name}-{mode}-{optimizer}",
+                         description=f"pollinate optimize --scenario {scenario.name} --strategy {mode} "
+                                     f"--optimizer {optimizer} --seed {seed} (N={n}, {scheme}, {accounting})",
+                         metrics=summary)
+        write_json(os.path.join(out, "result.json"), _plain(result))
+        if plots:
+            _figures(scenario, result, macro, micro, closed, traces, strat, out)
+    return result
+
+
+def _figures(scenario, result, macro, micro, closed, traces, strat, out):
+    from ..plots_trace import plot_trace
+
+    metric = strat.planner.metric
+    if len(traces) == 1:
+        plot_trace(traces[0], os.path.join(out, "trace.png"), metric=metric,
+                   title=f"{scenario.name}: {result['settings']['optimizer']} ({result['settings']['strategy']} loop)")
+    else:
+        plot_trace(traces, os.path.join(out, "trace.png"), metric=metric,
+                   labels=[f"sortie {j + 1}" for j in range(len(traces))],
+                   title=f"{scenario.name}: {result['settings']['optimizer']} (closed loop, one plan per sortie)")
+    try:
+        from ..plots import plot_visit_maps
+    except ImportError:  # pragma: no cover - the lead's module
+        return
+    lay = scenario.layout
+    maps, titles = [], []
+    if closed is None:
+        mac = macro["per_sortie_visits"]
+        mic = micro["per_sortie_visits"] if micro is not None else None
+        for j in range(mac.shape[0]):
+            maps.append(mac[j]); titles.append(f"sortie {j + 1}: macro")
+            if mic is not None:
+                maps.append(mic[j]); titles.append(f"sortie {j + 1}: micro (mean of {micro['runs']})")
+        maps.append(mac.sum(axis=0)); titles.append("all sorties: macro")
+        if mic is not None:
+            maps.append(mic.sum(axis=0)); titles.append("all sorties: micro")
+    else:
+        for s in closed["sorties"]:
+            j = s["sortie"]
+            if s["predicted_visits"] is not None:
+                maps.append(s["predicted_visits"])
+                d = s["drift_estimate"]
+                titles.append(f"sortie {j}: macro" + (f" (drift {d[0]:.2f},{d[1]:.2f})" if d else ""))
+            maps.append(s["uploaded_visits"]); titles.append(f"sortie {j}: micro upload")
+        maps.append(np.sum([s["predicted_visits"] for s in closed["sorties"]], axis=0))
+        titles.append("all sorties: macro predictions")
+        maps.append(closed["visits"]); titles.append("all sorties: micro (recorded)")
+    plot_visit_maps(lay, maps, titles, os.path.join(out, "visits.png"), columns=2,
+                    suptitle=f"{scenario.name}: flower visits per sortie, macro vs micro")
+
+
+def run(args) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.robots is not None:
+        scenario = scenario.with_overrides(robots=args.robots)
+    mode = args.strategy or scenario.objective.strategy
+    if args.wind_estimation and mode != "closed":
+        raise ValueError("--wind-estimation needs --strategy closed")
+    if args.shards < 1:
+        raise ValueError("--shards must be >= 1")
+    if args.budget is not None and args.budget < 1:
+        raise ValueError("--budget must be >= 1")
+    res = optimize_scenario(scenario, strategy=mode, optimizer=args.optimizer, budget=args.budget, seed=args.seed,
+                            wind_estimation=args.wind_estimation, scheme=args.scheme, accounting=args.accounting,
+                            horizon=args.horizon, robots=args.robots, shards=args.shards,
+                            validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots)
+    m = res["macro"]
+    print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
+          f"{res['wall_time_optimization']:.1f} s")
+    print(f"  macro ({args.scheme}, {args.accounting}): f1={m['f1']:.4f} f2={m['f2']:.4f} f3={m['f3']:.1f}")
+    if "closed_loop" in res:
+        c = res["closed_loop"]["final_micro_metrics"]
+        print(f"  closed loop, micro (recorded): f1={c['f1']:.4f} f2={c['f2']:.4f} f3={c['f3']:.1f}")
+        for s in res["closed_loop"]["sorties"]:
+            if s["drift_estimate"] is not None:
+                print(f"    sortie {s['sortie']}: drift estimate ({s['drift_estimate'][0]:.2f}, "
+                      f"{s['drift_estimate'][1]:.2f}), true wind {tuple(res['closed_loop']['true_wind'])}")
+    if "micro_validation" in res:
+        pr = res["micro_validation"]["per_run"]
+        print(f"  micro ({res['validation_runs']} runs): " + " ".join(
+            f"{k}={pr[k]['mean']:.4f}+-{pr[k]['sd']:.4f}" for k in ("f1", "f2", "f3")))
+    print(f"wrote {os.path.join(args.out, 'params.yaml')}, result.json"
+          + ("" if args.no_plots else ", trace.png, visits.png"))
+    return 0

@@ -1,0 +1,254 @@
+"""Tests of the optimisers (hive_supervisor.optimize) and the adjoint gradient (hive_supervisor.gradient).
+
+They run on a small field (12 x 10 cells, 3 rows, 30 s sorties) so that the whole
+file takes seconds; the physics is the same as the paper's field.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bee_agent.params import SortieParams
+from field_world.scenario import scenario_from_mapping
+from hive_supervisor import metrics
+from hive_supervisor.gradient import (SortieAdjoint, continuous_vector, params_from_continuous, surrogate)
+from hive_supervisor.macro import MacroModel
+from hive_supervisor.optimize import (OPTIMIZERS, AdjointSearch, Evaluator, Metropolis, Objective, ParamSpace,
+                                      Planner, sortie_rng, temperature)
+
+
+def small_scenario(*, metric="f2", sorties=2, shared=True, targets=None, robots=300, t_s=30.0, wind=None):
+    raw = {
+        "name": "small",
+        "field": {"domain": {"width": 48, "height": 40}, "cell_size": 4,
+                  "hive": {"center": [6, 20], "size": [4, 8]},
+                  "rows": {"count": 3, "first_x": 16, "width": 8, "pitch": 12, "cultivars": [1, 2, 1]}},
+        "swarm": {"robots": robots, "k_fly": 0.2, "sortie_duration": t_s, "dt": 0.05},
+        "objective": {"metric": metric, "sorties": sorties, "targets": targets or {"uniform": 20},
+                      "shared_k_hov": shared, "strategy": "open"},
+        "bounds": {"x_B": [-44, 6]},
+    }
+    if wind is not None:
+        raw["wind"] = list(wind)
+    return scenario_from_mapping(raw)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return small_scenario()
+
+
+def macro(scenario, **kw):
+    sw = scenario.swarm
+    return MacroModel(scenario.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt, **kw)
+
+
+P0 = SortieParams(4.0, 3.5, [0.9, 0.6, 1.1], -10.0, 25.0, 2)
+
+
+# ------------------------------------------------------------------------------ gradient
+@pytest.mark.parametrize("scheme", ["paper", "upwind-corrected", "fine"])
+def test_adjoint_forward_equals_macro_model(small, scheme):
+    m = macro(small, scheme=scheme)
+    adj = SortieAdjoint(m, 300, shared_k_hov=False)
+    np.testing.assert_allclose(adj.visits(P0), m.sortie_visits(P0, 300), rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("scheme,shared,metric", [("paper", True, "f2"), ("paper", False, "f3"),
+                                                   ("upwind-corrected", False, "f1"), ("upwind", True, "f1"),
+                                                   ("fine", False, "f2")])
+def test_gradient_matches_finite_differences(small, scheme, shared, metric):
+    m = macro(small, scheme=scheme, drift=(0.5, -0.7))
+    q = small.layout.num_rows
+    p = P0 if not shared else P0.__class__(P0.speed, P0.diffusion, [0.9] * q, P0.beacon_x, P0.beacon_y, 2)
+    adj = SortieAdjoint(m, 300, shared_k_hov=shared)
+    target = small.layout.target_visits_per_cell
+    weight = 1.7   # dL/dV of a weighted slot (paper-eq17 style)
+
+    def L(x):
+        v = m.sortie_visits(params_from_continuous(x, p.switch_row, q), 300)
+        return surrogate(metric, weight * v, target, width=3.0)[0]
+
+    v0 = m.sortie_visits(p, 300)
+    _, dS = surrogate(metric, weight * v0, target, width=3.0)
+    v, g = adj.value_and_grad(p, weight * dS)
+    np.testing.assert_allclose(v, v0, rtol=1e-12, atol=1e-9)
+    x0 = continuous_vector(p, shared)
+    assert g.size == x0.size
+    for k in range(x0.size):
+        h = 1e-4 * max(1.0, abs(x0[k]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[k] += h
+        xm[k] -= h
+        fd = (L(xp) - L(xm)) / (2 * h)
+        assert g[k] == pytest.approx(fd, rel=2e-4, abs=1e-7 * (1 + abs(fd))), (k, g[k], fd)
+    assert np.any(np.abs(g) > 1e-8)    # not trivially zero
+
+
+def test_surrogates_tend_to_the_metrics():
+    rng = np.random.default_rng(3)
+    target = np.r_[np.zeros(5), np.full(40, 100.0), np.full(20, 50.0)]
+    v = rng.uniform(0, 200, target.size)
+    for name in ("f1", "f2", "f3"):
+        exact = metrics.metric(name, v, target)
+        approx = surrogate(name, v, target, width=1e-4)[0]
+        assert approx == pytest.approx(exact, rel=1e-3, abs=1e-3)
+        # gradient of the surrogate vs central differences of its value
+        _, g = surrogate(name, v, target, width=5.0)
+        k = 7
+        e = np.zeros_like(v)
+        e[k] = 1e-4
+        fd = (surrogate(name, v + e, target, width=5.0)[0] - surrogate(name, v - e, target, width=5.0)[0]) / 2e-4
+        assert g[k] == pytest.approx(fd, rel=1e-5, abs=1e-9)
+        assert np.all(g[:5] == 0)     # cells without flowers do not count
+
+
+# ------------------------------------------------------------------------------ objective
+def test_objective_weights_follow_the_accounting(small):
+    lay = small.layout
+    o = Objective(lay, "f1", "paper-eq17", 3, np.ones(lay.num_cells))
+    np.testing.assert_allclose(o.weights, [3, 2, 1])
+    np.testing.assert_allclose(o.base, 3.0)
+    maps = np.random.default_rng(0).uniform(0, 10, (3, lay.num_cells))
+    np.testing.assert_allclose(o.total(maps), metrics.objective_visits(maps, "paper-eq17", np.ones(lay.num_cells)))
+    o = Objective(lay, "f2", "cumulative", 3)
+    np.testing.assert_allclose(o.weights, [1, 1, 1])
+    assert o.value(maps) == pytest.approx(float(metrics.f2(maps.sum(0), lay.target_visits_per_cell)))
+
+
+def test_param_space_round_trip_and_reflection(small):
+    sp = ParamSpace(small)
+    u, r = sp.from_params(P0.for_rows(3).__class__(5.5, 4.0, [0.65] * 3, -19.0, 50.0, 2))
+    assert r == 2 and np.allclose(u, 0.5)
+    z = sp.reflect(np.array([-0.2, 1.3, 0.4, 2.6, -1.1]))
+    assert np.all((z >= 0) & (z <= 1))
+    np.testing.assert_allclose(z, [0.2, 0.7, 0.4, 0.6, 0.9])
+    assert [sp.reflect_row(x) for x in (0, 1, 3, 4, 5)] == [2, 1, 3, 2, 1]
+
+
+@pytest.mark.parametrize("kind", ["geometric", "linear", "constant", "log"])
+def test_temperature_schedules(kind):
+    ts = [temperature({"kind": kind, "t0": 1.0, "t_end": 0.01}, k, 100, "f2") for k in range(100)]
+    assert ts[0] == pytest.approx(1.0)
+    assert all(t > 0 for t in ts)
+    assert all(b <= a + 1e-15 for a, b in zip(ts, ts[1:]))
+    with pytest.raises(ValueError):
+        temperature({"kind": "bogus"}, 0, 10, "f2")
+
+
+# ------------------------------------------------------------------------------ Metropolis
+class CheckingEvaluator(Evaluator):
+    """Asserts that every evaluated parameter set lies inside the scenario's bounds."""
+
+    def __init__(self, scenario, *a, **kw):
+        super().__init__(*a, **kw)
+        self.scenario = scenario
+        self.seen = 0
+
+    def visits(self, params_list):
+        for p in params_list:
+            p.check(num_rows=self.scenario.layout.num_rows, bounds=self.scenario.bounds, dt=self.scenario.swarm.dt)
+            self.seen += 1
+        return super().visits(params_list)
+
+
+def run_metropolis(scenario, seed, budget=120, **kw):
+    sp = ParamSpace(scenario)
+    ev = CheckingEvaluator(scenario, macro(scenario), 300)
+    obj = Objective(scenario.layout, "f2", "cumulative", 2)
+    opt = Metropolis(step=0.25, row_move_prob=0.5, **kw)   # large steps: probe the bounds hard
+    res = opt.run(sp, ev, obj, budget, sortie_rng(seed, 1))
+    return res, ev
+
+
+def test_metropolis_is_reproducible_and_stays_in_bounds(small):
+    a, ev = run_metropolis(small, 5)
+    b, _ = run_metropolis(small, 5)
+    c, _ = run_metropolis(small, 6)
+    assert ev.seen >= 100 and ev.count <= 120
+    assert [p.to_vector().tolist() for p in a["params"]] == [p.to_vector().tolist() for p in b["params"]]
+    assert [e["f"] for e in a["trace"]] == [e["f"] for e in b["trace"]]
+    assert [p.to_vector().tolist() for p in a["params"]] != [p.to_vector().tolist() for p in c["params"]]
+    # the best is monotone and the reported best is the best seen
+    best = [e["best"] for e in a["trace"]]
+    assert all(y >= x for x, y in zip(best, best[1:]))
+    assert a["best_f"] == max(e["f"] for e in a["trace"])
+    assert 0 < a["acceptance_rate"] <= 1
+
+
+def test_metropolis_improves_on_its_start(small):
+    res, _ = run_metropolis(small, 0, budget=200)
+    assert res["best_f"] > res["trace"][0]["f"]
+
+
+# ------------------------------------------------------------------------------ adjoint search
+def test_adjoint_search_improves_and_beats_its_library(small):
+    sp = ParamSpace(small)
+    ev = Evaluator(macro(small), 300)
+    obj = Objective(small.layout, "f2", "cumulative", 2)
+    center = [sp.to_params(*sp.center())] * 2
+    f_center = obj.value(ev.visits(center))
+    res = AdjointSearch(library_fraction=0.4, restarts=3, refine_top=1, row_rounds=1).run(
+        sp, ev, obj, 150, sortie_rng(0, 1))
+    assert ev.count <= 150 + 2 * 3      # budget respected (to one gradient call)
+    assert res["best_f"] > f_center
+    assert res["best_f"] >= res["combination_f"] - 1e-12
+    assert res["best_f"] == pytest.approx(obj.value(ev.visits(res["params"])))
+    stages = {e["stage"] for e in res["trace"]}
+    assert {"combination", "adjoint"} <= stages
+
+
+def test_combination_search_finds_the_best_pair_of_a_small_library(small):
+    """Exhaustive check on a tiny library: coordinate exchange with restarts finds the optimum."""
+    lay = small.layout
+    rng = np.random.default_rng(1)
+    lib = rng.uniform(0, 15, (12, lay.num_cells))
+    obj = Objective(lay, "f1", "cumulative", 2)
+    res = AdjointSearch(restarts=6).combine(obj, lib, np.random.default_rng(0), width=1.0)
+    best = max(obj.value(lib[[i, j]]) for i in range(12) for j in range(12))
+    assert obj.value(lib[list(res[0][1])]) == pytest.approx(best)
+
+
+@pytest.mark.parametrize("optimizer", OPTIMIZERS)
+def test_planner_is_deterministic_per_seed_and_sortie(small, optimizer):
+    def plan(seed, j, budget=60):
+        pl = Planner(small, optimizer=optimizer, budget=budget, seed=seed, robots=300)
+        out = pl.plan(np.zeros(small.layout.num_cells), 2, sortie_index=j)
+        return [p.to_vector().tolist() for p in out], pl.last_info
+
+    a, info = plan(0, 1)
+    b, _ = plan(0, 1)
+    c, _ = plan(0, 2)
+    assert a == b
+    assert a != c
+    assert len(a) == 2
+    assert info["evaluations"] <= 60 + 8
+    assert info["optimizer"] == optimizer
+    assert {"evaluations", "wall_time", "trace", "best_f"} <= set(info)
+    for row in a:
+        SortieParams.from_vector(row).check(num_rows=3, bounds=small.bounds)
+
+
+def test_planner_per_row_hover_rates_and_f3():
+    sc = small_scenario(metric="f3", shared=False, targets={"per_cultivar": {1: 30, 2: 15}})
+    pl = Planner(sc, optimizer="adjoint", budget=120, seed=1, robots=300)
+    out = pl.plan(np.zeros(sc.layout.num_cells), 2, sortie_index=1)
+    assert all(p.hover_rate_per_row.size == 3 for p in out)
+    assert not all(np.all(p.hover_rate_per_row == p.hover_rate_per_row[0]) for p in out)
+    assert pl.last_info["best_f"] > -1e9
+    # improvement over the centre of the box
+    sp = ParamSpace(sc)
+    obj = Objective(sc.layout, "f3", "cumulative", 2)
+    f_center = obj.value(Evaluator(pl.model(), 300).visits([sp.to_params(*sp.center())] * 2))
+    assert pl.last_info["best_f"] > f_center
+
+
+def test_planner_uses_initial_visits_and_drift(small):
+    """Closed-loop planning: with most cells already visited the planner scores the total."""
+    pl = Planner(small, optimizer="metropolis", budget=30, seed=0, robots=300, metric="f1")
+    init = small.layout.target_visits_per_cell * 0.9
+    pl.plan(init, 1, sortie_index=3, drift=(0.5, -1.0))
+    assert pl.last_info["drift"] == [0.5, -1.0]
+    assert pl.last_info["best_f"] >= 0.9 - 1e-9
+    assert (0.5, -1.0) in pl._models

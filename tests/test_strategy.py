@@ -1,0 +1,139 @@
+"""Tests of the strategies (hive_supervisor.strategy), the factory (planning) and the
+in-process sortie loop (offline), on a small field with short sorties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from field_world.scenario import scenario_from_mapping
+from hive_supervisor.offline import run_closed_loop_in_process
+from hive_supervisor.optimize import OPTIMIZERS as OPT_FROM_OPTIMIZE
+from hive_supervisor.planning import OPTIMIZERS, build_strategy
+from hive_supervisor.strategy import SortieStrategy, UploadError
+
+
+def small_scenario(*, strategy="closed", sorties=3, wind=(0.8, -1.2), robots=200, metric="f1"):
+    raw = {
+        "name": "small-wind",
+        "field": {"domain": {"width": 48, "height": 40}, "cell_size": 4,
+                  "hive": {"center": [6, 20], "size": [4, 8]},
+                  "rows": {"count": 3, "first_x": 16, "width": 8, "pitch": 12, "cultivars": [1, 2, 1]}},
+        "swarm": {"robots": robots, "k_fly": 0.2, "sortie_duration": 25.0, "dt": 0.05},
+        "objective": {"metric": metric, "sorties": sorties, "targets": {"uniform": 15}, "shared_k_hov": True,
+                      "strategy": strategy},
+        "bounds": {"x_B": [-44, 6]},
+    }
+    if wind is not None:
+        raw["wind"] = list(wind)
+    return scenario_from_mapping(raw)
+
+
+@pytest.fixture(scope="module")
+def closed_small():
+    return small_scenario()
+
+
+def test_optimizers_are_exported():
+    assert OPTIMIZERS == OPT_FROM_OPTIMIZE
+    assert "metropolis" in OPTIMIZERS and len(OPTIMIZERS) >= 2
+
+
+def test_build_strategy_defaults_and_validation(closed_small):
+    s = build_strategy(closed_small, budget=20)
+    assert isinstance(s, SortieStrategy)
+    assert s.mode == "closed" and s.drift_estimator is None and s.predictor is not None
+    s = build_strategy(closed_small, strategy="open", optimizer="metropolis", budget=20)
+    assert s.mode == "open"
+    with pytest.raises(ValueError, match="optimizer"):
+        build_strategy(closed_small, optimizer="nope")
+    with pytest.raises(ValueError, match="wind_estimation"):
+        build_strategy(closed_small, strategy="open", wind_estimation=True)
+    with pytest.raises(ValueError, match="horizon"):
+        build_strategy(closed_small, horizon="forever")
+    with pytest.raises(ValueError, match="strategy"):
+        build_strategy(closed_small, strategy="sideways")
+
+
+@pytest.mark.parametrize("optimizer,wind_estimation,horizon", [("adjoint", True, "single"),
+                                                                ("metropolis", False, "remaining")])
+def test_closed_loop_in_process_is_reproducible(closed_small, optimizer, wind_estimation, horizon):
+    def once():
+        st = build_strategy(closed_small, optimizer=optimizer, budget=40, seed=3, wind_estimation=wind_estimation,
+                            horizon=horizon)
+        return run_closed_loop_in_process(closed_small, st, seed=11, shard_count=2)
+
+    a, b = once(), once()
+    assert len(a["params"]) == 3
+    assert [p.to_vector().tolist() for p in a["params"]] == [p.to_vector().tolist() for p in b["params"]]
+    np.testing.assert_array_equal(a["uploads"], b["uploads"])
+    assert a["final_metrics"] == b["final_metrics"]
+    assert a["true_wind"] == [0.8, -1.2]
+    # the uploads are what two swarm shards would send (run_sortie per shard, summed)
+    from swarm_sim.micro import MicroModel
+
+    sw = closed_small.swarm
+    micro = MicroModel(closed_small.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt,
+                       wind=closed_small.wind)
+    j = 2
+    # (n_robots is the whole swarm's N; each shard flies its share of it)
+    shards = sum(micro.run_sortie(a["params"][j - 1], 200, seed=11, sortie_index=j, shard_index=k, shard_count=2)
+                 for k in range(2))
+    np.testing.assert_array_equal(shards, a["uploads"][j - 1])
+    # recorded metrics grow with the sorties
+    f1 = [s["metrics_after"]["f1"] for s in a["sorties"]]
+    assert all(y >= x for x, y in zip(f1, f1[1:]))
+    if wind_estimation:
+        assert a["sorties"][0]["drift_estimate"] is None
+        assert all(s["drift_estimate"] is not None for s in a["sorties"][1:])
+        assert a["final_drift_estimate"] is not None
+
+
+def test_closed_loop_plans_from_the_uploads(closed_small):
+    """Sortie 2's plan depends on what sortie 1 actually recorded."""
+    st1 = build_strategy(closed_small, optimizer="metropolis", budget=20, seed=0)
+    st2 = build_strategy(closed_small, optimizer="metropolis", budget=20, seed=0)
+    p1 = st1.next_sortie()
+    assert st2.next_sortie() == p1
+    m = closed_small.layout.num_cells
+    st1.record_upload(1, np.zeros(m))
+    st2.record_upload(1, closed_small.layout.target_visits_per_cell * 0.95)
+    assert st1.next_sortie() != st2.next_sortie()
+    assert st1.records[1].extra["sortie_index"] == 2
+
+
+def test_open_loop_plans_once_and_ignores_uploads():
+    sc = small_scenario(strategy="open", wind=None)
+    st = build_strategy(sc, optimizer="metropolis", budget=30, seed=1)
+    res = run_closed_loop_in_process(sc, st, seed=0)
+    st2 = build_strategy(sc, optimizer="metropolis", budget=30, seed=1)
+    plan = st2.planner.plan(np.zeros(sc.layout.num_cells), 3, sortie_index=1)
+    assert [p.to_vector().tolist() for p in res["params"]] == [p.to_vector().tolist() for p in plan]
+    assert res["sorties"][0]["plan"]["evaluations"] > 0
+    assert res["sorties"][1]["plan"] == {}
+
+
+def test_strategy_rejects_bad_uploads(closed_small):
+    st = build_strategy(closed_small, optimizer="metropolis", budget=10, seed=0)
+    m = closed_small.layout.num_cells
+    with pytest.raises(UploadError, match="not broadcast"):
+        st.record_upload(1, np.zeros(m))            # nothing broadcast yet
+    st.next_sortie()
+    before = st.recorded_visits.copy()
+    with pytest.raises(UploadError, match="expected"):
+        st.record_upload(1, np.zeros(m - 1))
+    with pytest.raises(UploadError, match="negative"):
+        st.record_upload(1, -np.ones(m))
+    with pytest.raises(UploadError, match="NaN"):
+        st.record_upload(1, np.full(m, np.nan))
+    with pytest.raises(UploadError, match="not broadcast"):
+        st.record_upload(2, np.zeros(m))
+    np.testing.assert_array_equal(st.recorded_visits, before)  # nothing changed
+    assert st.sortie_index == 1
+    up = np.arange(m, dtype=float)
+    assert st.record_upload(1, up) is True
+    assert st.record_upload(1, up) is False           # duplicate: idempotent
+    with pytest.raises(UploadError, match="stale"):
+        st.record_upload(1, up + 1)
+    assert st.sortie_index == 2
+    np.testing.assert_array_equal(st.recorded_visits, up)

@@ -17,6 +17,8 @@
 # per-sortie table and where the results are. Exit status: the hive's (0 done, 1 failed e.g.
 # a shard's upload timed out, 2 configuration error), or 1 if any other node failed.
 # All traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+# Environment: VENV (default <repo>/.venv), GRACE (seconds between the stop signals, default 5),
+# LAST_SIGNAL (default KILL; ABRT with PYTHONFAULTHANDLER=1 dumps the stack of a node that hangs).
 set -uo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -30,7 +32,7 @@ DOMAIN_ID=""
 SEED=0
 HIVE_EXTRA=()
 
-usage() { sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { printf 'run_experiment: %s\n' "$*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
 
@@ -73,19 +75,18 @@ export RCUTILS_LOGGING_BUFFERED_STREAM=0
 
 # The scenario's name and wind (python run from / so that the source folders in the repo
 # root cannot shadow the installed packages).
-read -r SCEN_NAME WIND_X WIND_Y < <(cd / && "$VENV/bin/python" - "$SCENARIO" <<'EOF'
+SCEN_INFO="$(cd / && "$VENV/bin/python" - "$SCENARIO" <<'EOF'
 import sys
 from field_world.scenario import ScenarioError, load_scenario
 try:
     s = load_scenario(sys.argv[1])
 except ScenarioError as exc:
-    print(f"ERROR {exc}".replace(" ", "_"))
-    sys.exit(0)
+    sys.exit(f"run_experiment: {exc}")
 w = s.wind or (0.0, 0.0)
 print(s.name, float(w[0]), float(w[1]))
 EOF
-)
-[[ -n "${SCEN_NAME:-}" && "$SCEN_NAME" != ERROR* ]] || die "scenario $SCENARIO: ${SCEN_NAME//_/ }"
+)" || exit 2
+read -r SCEN_NAME WIND_X WIND_Y <<< "$SCEN_INFO"
 
 [[ -n "$OUT" ]] || OUT="$REPO/out/experiment-$SCEN_NAME-seed$SEED"
 mkdir -p "$OUT" || die "cannot create $OUT"

@@ -27,7 +27,7 @@ import rclpy.executors
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .ros_convert import declare_parameters, layout_to_msg, occupancy_grid_msg
+from .ros_convert import declare_parameters, exit_watchdog, layout_to_msg, occupancy_grid_msg
 from .scenario import ScenarioError, load_scenario
 
 LAYOUT_TOPIC = "field/layout"
@@ -91,6 +91,7 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
+        exit_watchdog(code, name="field_world_node")
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

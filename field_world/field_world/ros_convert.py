@@ -197,3 +197,26 @@ def declare_parameters(node, defaults: dict) -> dict:
             value = str(value)
         out[name] = value
     return out
+
+
+# ------------------------------------------------------------------------------------
+# process exit
+# ------------------------------------------------------------------------------------
+def exit_watchdog(code: int, seconds: float = 3.0, name: str = "node"):
+    """Start a daemon timer that ends the process with ``code`` if tearing the node down
+    (``destroy_node``, ``rclpy.try_shutdown``: DDS participant deletion) takes longer than
+    ``seconds``. Rarely, under load, that teardown was seen to hang; a node that finished
+    its work must still exit on SIGINT. Returns the timer (cancel it when done)."""
+    import os
+    import sys
+    import threading
+
+    def _force():
+        sys.stderr.write(f"{name}: shutdown did not finish within {seconds:g} s; exiting with {code}\n")
+        sys.stderr.flush()
+        os._exit(code)
+
+    timer = threading.Timer(seconds, _force)
+    timer.daemon = True
+    timer.start()
+    return timer

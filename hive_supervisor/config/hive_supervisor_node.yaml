@@ -5,7 +5,7 @@ hive_supervisor_node:
     scenario: wind          # built-in scenario name or scenario YAML path (field_world must serve the same field)
     strategy: ""            # open | closed ("" = the scenario's objective.strategy: closed for wind)
     optimizer: ""           # planner's optimiser ("" = its default)
-    budget: 0               # macro evaluations per plan call (0 = the node's default, DEFAULT_NODE_BUDGET)
+    budget: 0               # macro evaluations per plan call (0 = the node's default DEFAULT_NODE_BUDGET = 1500: ~2 min on wind)
     seed: 0                 # planner seed and the swarm's base RNG seed (broadcast)
     wind_estimation: false  # closed loop: fit the unknown wind to the uploads and plan with it
     scheme: paper           # macro-model rate scheme

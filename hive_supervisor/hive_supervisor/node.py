@@ -57,7 +57,7 @@ import rclpy.executors
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from field_world.ros_convert import declare_parameters, layout_from_msg
+from field_world.ros_convert import declare_parameters, exit_watchdog, layout_from_msg
 from field_world.scenario import load_scenario
 from swarm_sim.broadcast import Broadcast
 
@@ -78,7 +78,7 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Re
 
 #: Planner budget (macro evaluations per plan call) the node uses when ``budget`` is 0:
 #: sized so that the built-in wind scenario's 5 closed-loop sorties finish well within
-#: 5 minutes on a 2-core machine (see docs/ROS.md for the measurement).
+#: 5 minutes on a 2-core machine (measured: about 2 minutes end to end; see docs/ROS.md).
 DEFAULT_NODE_BUDGET = 1500
 
 DEFAULTS = {
@@ -545,6 +545,7 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         code = EXIT_FAILED
     finally:
+        exit_watchdog(code, name="hive_supervisor_node")
         if node is not None:
             node.stop()
             node.destroy_node()

@@ -189,7 +189,8 @@ class Objective:
     in the per-sortie maps), so any accounting it implements is honoured.
     """
 
-    def __init__(self, layout, metric: str, accounting: str, n_sorties: int, initial_visits=None):
+    def __init__(self, layout, metric: str, accounting: str, n_sorties: int, initial_visits=None,
+                 target_scale: float = 1.0):
         if metric not in metrics.METRICS:
             raise ValueError(f"metric: expected one of {', '.join(metrics.METRICS)}, got {metric!r}")
         self.layout = layout
@@ -204,7 +205,8 @@ class Objective:
         for j in range(self.n):
             eye[j, j, :] = 1.0
         self.weights = (metrics.objective_visits(eye, accounting, np.zeros(m)) )[:, 0]
-        self.target = layout.target_visits_per_cell
+        self.target = layout.target_visits_per_cell * float(target_scale)
+        self.true_target = layout.target_visits_per_cell
 
     def total(self, per_sortie) -> np.ndarray:
         per_sortie = np.asarray(per_sortie, dtype=float)
@@ -217,7 +219,8 @@ class Objective:
         return float(self.value_of_total(self.total(per_sortie)))
 
     def all_metrics(self, per_sortie) -> dict:
-        return metrics.all_metrics(self.total(per_sortie), self.target)
+        """f1, f2, f3 against the layout's own targets (not the planning margin)."""
+        return metrics.all_metrics(self.total(per_sortie), self.true_target)
 
     def default_width(self) -> float:
         t = self.target[self.target > 0]
@@ -347,7 +350,7 @@ class AdjointSearch:
     (surrogate widths as fractions of the mean target, annealed one per cycle; default
     (0.1, 0.05, 0.03, 0.02)), ``starts`` (block starts per slot, default 3),
     ``block_iterations`` (L-BFGS-B iterations per start, default 10), ``polish``
-    (share of the budget kept for a final joint refinement, default 0.15),
+    (share of the budget kept for a final joint refinement, default 0: it did not help on V-A),
     ``refine_top`` / ``row_rounds`` (joint mode: combinations refined, rounds of r_v moves).
     """
 
@@ -355,7 +358,7 @@ class AdjointSearch:
 
     def __init__(self, *, mode: str = "blocks", library_fraction: float = 0.25, restarts: int = 8,
                  refine_top: int = 2, widths=(0.1, 0.05, 0.03, 0.02), row_rounds: int = 2, starts: int = 3,
-                 block_iterations: int = 10, polish: float = 0.15, initial=None):
+                 block_iterations: int = 10, polish: float = 0.0, initial=None):
         if mode not in ("blocks", "joint"):
             raise ValueError(f"AdjointSearch mode {mode!r}: expected 'blocks' or 'joint'")
         self.mode = mode
@@ -680,12 +683,16 @@ class Planner:
     robots : default the scenario's N
     optimizer_options : passed to the optimiser's constructor
     progress : optional callable(evaluations_used, best_f) (never affects results)
+    target_margin : plan against the targets raised by this fraction (default 0: the
+        scenario's targets; e.g. 0.08 buys robustness to the macro/micro mismatch and the
+        within-row spread that f3, an L1 objective, otherwise splits half below target)
     """
 
     def __init__(self, scenario, *, optimizer="adjoint", budget=None, seed=0, scheme="paper",
                  accounting="cumulative", metric=None, robots=None, optimizer_options=None, progress=None,
-                 integrator="euler", backend="auto"):
+                 integrator="euler", backend="auto", target_margin=0.0):
         self.scenario = scenario
+        self.target_margin = float(target_margin)
         self.layout = scenario.layout
         self.space = ParamSpace(scenario)
         if isinstance(optimizer, str):
@@ -727,7 +734,8 @@ class Planner:
         rng = sortie_rng(self.seed, sortie_index)
         model = self.model(drift)
         evaluator = Evaluator(model, self.robots, shared_k_hov=self.space.shared_k_hov)
-        objective = Objective(self.layout, self.metric, self.accounting, n_sorties, initial_visits)
+        objective = Objective(self.layout, self.metric, self.accounting, n_sorties, initial_visits,
+                              target_scale=1.0 + self.target_margin)
         kwargs = {}
         if isinstance(self.optimizer, AdjointSearch):
             kwargs["library_rng"] = np.random.default_rng(
@@ -744,7 +752,9 @@ class Planner:
                     wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
                     n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],
                     metric=self.metric, accounting=self.accounting, scheme=self.scheme,
-                    best_f=float(objective.value(maps)), predicted_metrics=objective.all_metrics(maps))
+                    target_margin=self.target_margin,
+                    best_f=float(metrics.metric(self.metric, objective.total(maps), objective.true_target)),
+                    planned_f=float(objective.value(maps)), predicted_metrics=objective.all_metrics(maps))
         self.last_info = info
         self.last_maps = maps
         return params

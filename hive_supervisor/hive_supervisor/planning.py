@@ -20,17 +20,20 @@ DEFAULT_OPTIMIZER = "adjoint"
 
 
 def build_planner(scenario, *, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0, scheme="paper",
-                  accounting="cumulative", robots=None, optimizer_options=None, progress=None) -> Planner:
+                  accounting="cumulative", robots=None, optimizer_options=None, progress=None,
+                  target_margin=0.0) -> Planner:
     """The planner alone (see :class:`hive_supervisor.optimize.Planner`)."""
     if isinstance(optimizer, str) and optimizer not in OPTIMIZERS:
         raise ValueError(f"optimizer: expected one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
     return Planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme, accounting=accounting,
-                   robots=robots, optimizer_options=optimizer_options, progress=progress)
+                   robots=robots, optimizer_options=optimizer_options, progress=progress,
+                   target_margin=target_margin)
 
 
 def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0,
                    wind_estimation=False, scheme="paper", accounting="cumulative", horizon="single",
-                   robots=None, optimizer_options=None, estimator_scheme=None, progress=None) -> SortieStrategy:
+                   robots=None, optimizer_options=None, estimator_scheme=None, progress=None,
+                   target_margin=0.0) -> SortieStrategy:
     """A :class:`SortieStrategy` for ``scenario``.
 
     Parameters
@@ -49,6 +52,7 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
     robots : swarm size N (default the scenario's).
     estimator_scheme : macro scheme of the wind fit (default: the planner's ``scheme``).
     progress : optional callable(evaluations, best_f) for progress display.
+    target_margin : plan against the targets raised by this fraction (default 0).
     """
     mode = strategy or scenario.objective.strategy
     if mode not in MODES:
@@ -57,7 +61,7 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         raise ValueError(f"horizon: expected one of {', '.join(HORIZONS)}, got {horizon!r}")
     planner = build_planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme,
                             accounting=accounting, robots=robots, optimizer_options=optimizer_options,
-                            progress=progress)
+                            progress=progress, target_margin=target_margin)
     estimator = None
     if wind_estimation:
         if mode != "closed":
@@ -69,5 +73,5 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
                       "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
                       "estimator_scheme": (estimator_scheme or scheme) if wind_estimation else None,
                       "accounting": accounting, "horizon": horizon, "robots": planner.robots,
-                      "metric": planner.metric}
+                      "metric": planner.metric, "target_margin": float(target_margin)}
     return strat

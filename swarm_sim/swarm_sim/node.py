@@ -48,7 +48,7 @@ import rclpy.executors
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from field_world.ros_convert import declare_parameters, layout_from_msg
+from field_world.ros_convert import declare_parameters, exit_watchdog, layout_from_msg
 
 from .broadcast import FLY, BroadcastRejected, BroadcastTracker
 from .micro import BACKENDS, BOUNDARIES, MicroModel, shard_share
@@ -257,6 +257,7 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
+        exit_watchdog(code, name="swarm_sim_node")
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -47,6 +47,9 @@ def add_parser(sub):
                    help="closed loop: simulate the swarm as K shards (as K simulator nodes would; default 1)")
     p.add_argument("--validation-runs", type=int, default=30, metavar="R",
                    help="micro-model runs per sortie to validate the parameters (default 30; 0 = none)")
+    p.add_argument("--target-margin", type=float, default=0.0, metavar="FRAC",
+                   help="plan against the targets raised by FRAC (e.g. 0.08); metrics are always reported "
+                        "against the scenario's own targets (default 0)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(run=run)
@@ -126,7 +129,7 @@ def _plain(obj):
 def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=None, seed=0, wind_estimation=False,
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
-                      estimator_scheme=None) -> dict:
+                      estimator_scheme=None, target_margin=0.0) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Returns the result dictionary (also written to ``out/result.json`` when ``out``).
@@ -144,7 +147,7 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     strat = build_strategy(scenario, strategy=mode, optimizer=optimizer, budget=budget, seed=seed,
                            wind_estimation=wind_estimation, scheme=scheme, accounting=accounting, horizon=horizon,
                            robots=n, optimizer_options=optimizer_options, progress=prog,
-                           estimator_scheme=estimator_scheme)
+                           estimator_scheme=estimator_scheme, target_margin=target_margin)
     t0 = time.perf_counter()
     result = {"scenario": scenario.name, "scenario_source": scenario.source, "settings": dict(strat.settings),
               "robots": n, "sorties": beta, "validation_runs": int(validation_runs)}
@@ -291,10 +294,13 @@ def run(args) -> int:
         raise ValueError("--shards must be >= 1")
     if args.budget is not None and args.budget < 1:
         raise ValueError("--budget must be >= 1")
+    if not -0.5 < args.target_margin < 2.0:
+        raise ValueError("--target-margin must lie in (-0.5, 2)")
     res = optimize_scenario(scenario, strategy=mode, optimizer=args.optimizer, budget=args.budget, seed=args.seed,
                             wind_estimation=args.wind_estimation, scheme=args.scheme, accounting=args.accounting,
                             horizon=args.horizon, robots=args.robots, shards=args.shards,
-                            validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots)
+                            validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
+                            target_margin=args.target_margin)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")

@@ -5,7 +5,7 @@
 #   scripts/run_experiment.sh [--scenario NAME|PATH] [--shards K] [--out DIR] [--domain-id ID]
 #                             [--seed S] [--budget B] [--robots N] [--sortie-duration T]
 #                             [--sorties BETA] [--strategy open|closed] [--optimizer NAME]
-#                             [--sortie-timeout SEC] [--wind-estimation]
+#                             [--sortie-timeout SEC] [--wind-estimation] [--target-margin FRAC]
 #
 # Defaults: the built-in wind scenario, 1 shard, seed 0, --out out/experiment-<scenario>-seed<S>,
 # a domain id derived from this shell's PID (1..39; the tests use 40..99). The swarm's wind is the scenario's
@@ -50,6 +50,7 @@ while [[ $# -gt 0 ]]; do
         --strategy) need "$@"; HIVE_EXTRA+=(-p "strategy:=$2"); shift 2 ;;
         --optimizer) need "$@"; HIVE_EXTRA+=(-p "optimizer:=$2"); shift 2 ;;
         --sortie-timeout) need "$@"; HIVE_EXTRA+=(-p "sortie_timeout:=$2"); shift 2 ;;
+        --target-margin) need "$@"; HIVE_EXTRA+=(-p "target_margin:=$2"); shift 2 ;;
         --wind-estimation) HIVE_EXTRA+=(-p "wind_estimation:=true"); shift ;;
         -h|--help) usage; exit 0 ;;
         *) die "unknown option $1 (see --help)" ;;

@@ -19,7 +19,8 @@ The hive never learns the wind: it sees the layout and the uploads only.
 
 Parameters (``hive_supervisor/config/hive_supervisor_node.yaml``; defaults = the built-in
 ``wind`` scenario): ``scenario``; ``strategy`` / ``optimizer`` / ``budget`` / ``seed`` /
-``wind_estimation`` / ``scheme`` / ``accounting`` / ``horizon`` (as ``pollinate optimize``;
+``wind_estimation`` / ``scheme`` / ``accounting`` / ``horizon`` / ``target_margin`` (as
+``pollinate optimize``;
 empty / 0 = the scenario's or the planner's default -- ``budget`` 0 means
 :data:`DEFAULT_NODE_BUDGET`); ``shard_count`` (K); ``sortie_timeout`` (s per sortie, from
 the broadcast); ``layout_timeout`` (s); ``out_dir`` (empty = no files); ``experiment_id``
@@ -91,6 +92,7 @@ DEFAULTS = {
     "scheme": "paper",
     "accounting": "cumulative",
     "horizon": "single",
+    "target_margin": 0.0,      # plan against the targets raised by this fraction (pollinate --target-margin)
     "shard_count": 1,
     "sortie_timeout": 120.0,
     "layout_timeout": 60.0,
@@ -256,6 +258,8 @@ class HiveSupervisorNode(Node):
                   accounting=self.config["accounting"], horizon=self.config["horizon"])
         if self.config["optimizer"]:
             kw["optimizer"] = self.config["optimizer"]
+        if self.config["target_margin"]:
+            kw["target_margin"] = self.config["target_margin"]
         return build_strategy(self.scenario, **kw)
 
     def _run(self):

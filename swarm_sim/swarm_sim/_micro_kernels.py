@@ -312,7 +312,7 @@ def hypot_matches_libm(n=20000, seed=12345) -> bool:
     return bool(np.array_equal(hypot_many(a, b, True), np.hypot(a, b)))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cbuf, x, y, state,
                   visits, n_steps, dt, sigma, speed, bx, by, switch_x, wx, wy, ox, oy, l, nx, ny,
                   table, p_resume, absorbing, fast_hypot):

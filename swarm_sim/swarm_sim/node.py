@@ -14,7 +14,7 @@ Parameters (``swarm_sim/config/swarm_sim_node.yaml``; defaults = the built-in
 
 * ``shard_index`` (int, 0), ``shard_count`` (int, 1): this shard is ``k`` of ``K``;
 * ``wind_x``, ``wind_y`` (float, 1.0 / -2.0 ft/s): the wind the robots feel;
-* ``backend`` (``auto`` | ``numpy`` | ``numba`` | ``numba-generator``), ``boundary``
+* ``backend`` (``auto`` | ``numpy`` | ``numba``), ``boundary``
   (``unbounded`` | ``absorbing``): micro-model options;
 * ``experiment_id`` (string, ``""``): follow only this experiment; empty = follow the
   first experiment broadcast;

@@ -35,8 +35,9 @@ setup:
 test: setup
 	cd $(REPO) && $(PY) -m pytest tests $(PYTEST_ARGS)
 
+# the main job: the built-in wind scenario, closed loop, through the three node processes over DDS
 run: setup
-	cd $(REPO) && $(VENV)/bin/pollinate evaluate --scenario uniform --params paper-table-2 --model macro
+	cd $(REPO) && bash scripts/run_experiment.sh --scenario wind $(RUN_ARGS)
 
 colcon-check: setup
 	@bash $(REPO)/scripts/colcon_check.sh "$(COLCON_DIR)"

@@ -387,9 +387,10 @@ def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cb
                         s_y[n_start] = f_y[k]
                         n_start += 1
                         continue
-            f_id[w] = f_id[k]
-            f_x[w] = f_x[k]
-            f_y[w] = f_y[k]
+            if w != k:                              # (nothing left the list yet: no copy)
+                f_id[w] = f_id[k]
+                f_x[w] = f_x[k]
+                f_y[w] = f_y[k]
             w += 1
         # (3) resume test over the hovering list (robots hovering since before this step)
         w2 = 0
@@ -401,9 +402,10 @@ def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cb
                 f_y[w] = h_y[k]
                 w += 1
             else:
-                h_id[w2] = h_id[k]
-                h_x[w2] = h_x[k]
-                h_y[w2] = h_y[k]
+                if w2 != k:
+                    h_id[w2] = h_id[k]
+                    h_x[w2] = h_x[k]
+                    h_y[w2] = h_y[k]
                 w2 += 1
         for k in range(n_start):
             h_id[w2] = s_id[k]

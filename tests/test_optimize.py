@@ -252,3 +252,16 @@ def test_planner_uses_initial_visits_and_drift(small):
     assert pl.last_info["drift"] == [0.5, -1.0]
     assert pl.last_info["best_f"] >= 0.9 - 1e-9
     assert (0.5, -1.0) in pl._models
+
+
+def test_default_budgets_scale_with_the_sorties_planned(small):
+    from hive_supervisor.optimize import DEFAULT_BUDGET, default_budget
+
+    assert default_budget("adjoint", 3) == DEFAULT_BUDGET["adjoint"] == 3000
+    assert default_budget("adjoint", 1) == 1000
+    assert default_budget("metropolis", 3) == DEFAULT_BUDGET["metropolis"]
+    pl = Planner(small, optimizer="metropolis", robots=300)
+    assert pl.budget_for(1) == 2000 and pl.budget_for(2) == 4000
+    assert Planner(small, optimizer="adjoint", budget=77).budget_for(5) == 77
+    with pytest.raises(ValueError, match="optimizer"):
+        Planner(small, optimizer="simplex")

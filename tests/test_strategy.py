@@ -137,3 +137,57 @@ def test_strategy_rejects_bad_uploads(closed_small):
         st.record_upload(1, up + 1)
     assert st.sortie_index == 2
     np.testing.assert_array_equal(st.recorded_visits, up)
+
+
+def _write_scenario(tmp_path, **kw):
+    import yaml
+
+    sc = small_scenario(**kw)
+    path = tmp_path / "small.yaml"
+    path.write_text(yaml.safe_dump(sc.raw))
+    return str(path)
+
+
+def test_cli_optimize_closed_loop_writes_loadable_outputs(tmp_path):
+    import json
+
+    from bee_agent.params import load_params_file
+    from hive_supervisor.cli import main
+
+    scen = _write_scenario(tmp_path)
+    out = tmp_path / "out"
+    rc = main(["optimize", "--scenario", scen, "--strategy", "closed", "--optimizer", "adjoint", "--budget", "30",
+               "--seed", "2", "--wind-estimation", "--shards", "2", "--validation-runs", "2", "--out", str(out)])
+    assert rc == 0
+    params = load_params_file(str(out / "params.yaml"))
+    assert len(params) == 3
+    res = json.loads((out / "result.json").read_text())
+    assert res["settings"]["strategy"] == "closed" and res["settings"]["wind_estimation"] is True
+    assert {"f1", "f2", "f3"} <= set(res["macro"]) and res["micro_validation"]["runs"] == 2
+    assert len(res["closed_loop"]["sorties"]) == 3 and res["closed_loop"]["true_wind"] == [0.8, -1.2]
+    assert res["closed_loop"]["sorties"][1]["drift_estimate"] is not None
+    assert len(res["trace"]) == 3 and res["evaluations"] > 0
+    assert [p.to_mapping() for p in params] == res["params"]
+    assert (out / "trace.png").stat().st_size > 0 and (out / "visits.png").stat().st_size > 0
+    # bad options are errors (exit status 2), not tracebacks
+    assert main(["optimize", "--scenario", scen, "--strategy", "open", "--wind-estimation", "--out", str(out)]) == 2
+
+
+def test_cli_optimize_open_loop_and_target_margin(tmp_path):
+    import json
+
+    from hive_supervisor.cli import main
+
+    scen = _write_scenario(tmp_path, strategy="open", wind=None)
+    out = tmp_path / "open"
+    rc = main(["optimize", "--scenario", scen, "--optimizer", "metropolis", "--budget", "30", "--validation-runs",
+               "0", "--target-margin", "0.1", "--accounting", "paper-eq17", "--no-plots", "--out", str(out)])
+    assert rc == 0
+    res = json.loads((out / "result.json").read_text())
+    assert res["settings"]["accounting"] == "paper-eq17" and res["settings"]["target_margin"] == 0.1
+    assert "micro_validation" not in res and "closed_loop" not in res
+    info = res["optimizer_info"]
+    # best_f is scored against the scenario's own targets, planned_f against the raised ones
+    assert info["best_f"] == res["macro"][info["metric"]] or abs(info["best_f"] - res["macro"][info["metric"]]) < 1e-9
+    assert info["planned_f"] <= info["best_f"] + 1e-12
+    assert len(res["trace"]) > 1 and not (out / "trace.png").exists()

@@ -12,14 +12,18 @@ scenario (``r_v`` an integer row). Two optimisers (:data:`OPTIMIZERS`):
 * ``adjoint`` -- library + combination + gradient refinement (:class:`AdjointSearch`):
   with either accounting the scored visit map is ``V = base + sum_j w_j new_j``, a
   weighted sum of *independent* single-sortie maps (``w_j = 1`` cumulative,
-  ``beta - j + 1`` for ``paper-eq17``). So (1) a quasi-random library of
-  single-sortie maps is computed in batches, (2) a coordinate-exchange search picks
+  ``beta - j + 1`` for ``paper-eq17``). So (1) a quasi-random (Sobol) library of
+  single-sortie maps is computed in batches; (2) a coordinate-exchange search picks
   the best combination of library maps for the beta slots (pure numpy, no model
-  evaluations), (3) the best combinations are refined jointly by L-BFGS-B on a
-  smooth surrogate of the metric (:func:`hive_supervisor.gradient.surrogate`, width
-  annealed towards zero) with exact adjoint gradients
-  (:class:`hive_supervisor.gradient.SortieAdjoint`), alternating with discrete
-  ``r_v`` moves (each sortie's ``r_v`` re-chosen among all rows).
+  evaluations); (3) block-coordinate refinement: each sortie in turn, the others
+  being a fixed background, is refined by L-BFGS-B on a smooth surrogate of the
+  metric (:func:`hive_supervisor.gradient.surrogate`, width annealed towards zero
+  cycle by cycle) with exact adjoint gradients
+  (:class:`hive_supervisor.gradient.SortieAdjoint`), from several starts (its
+  current choice and the best-scoring, mutually distinct library entries for that
+  slot), with ``r_v +- 1`` tried on each result; every refined map joins the
+  library and the combination search re-assigns sorties after each cycle (a form
+  of column generation).
 
 Both are budgeted by **macro evaluations** (one = one single-sortie solve of the
 macro model; an adjoint gradient costs :data:`hive_supervisor.gradient.GRADIENT_COST`),
@@ -48,8 +52,18 @@ from .gradient import GRADIENT_COST, SortieAdjoint, continuous_names, params_fro
 
 OPTIMIZERS = ("metropolis", "adjoint")
 
-DEFAULT_BUDGET = {"metropolis": 6000, "adjoint": 3000}
-"""Default budgets in macro evaluations (single-sortie solves), per ``plan`` call."""
+DEFAULT_BUDGET_PER_SORTIE = {"metropolis": 2000, "adjoint": 1000}
+"""Default budget of a ``plan`` call, in macro evaluations (single-sortie solves) per
+sortie planned: 3000 for the adjoint search on the paper's 3-sortie open-loop cases
+(~35-60 s on 2 cores), 1000 for a closed-loop plan of one sortie."""
+
+DEFAULT_BUDGET = {k: 3 * v for k, v in DEFAULT_BUDGET_PER_SORTIE.items()}
+"""Default budgets of a 3-sortie plan (the paper's open-loop cases)."""
+
+
+def default_budget(optimizer: str, n_sorties: int) -> int:
+    """Default evaluation budget of one plan of ``n_sorties`` sorties."""
+    return int(DEFAULT_BUDGET_PER_SORTIE.get(optimizer, 1000) * max(1, int(n_sorties)))
 
 
 # ------------------------------------------------------------------------------------
@@ -331,6 +345,30 @@ class Metropolis:
 # ------------------------------------------------------------------------------------
 # library + combination + adjoint refinement
 # ------------------------------------------------------------------------------------
+class _Library:
+    """Single-sortie parameter sets and their visit maps, appendable without re-stacking."""
+
+    def __init__(self, params, maps):
+        maps = np.asarray(maps, dtype=float)
+        self.params = list(params)
+        self._buf = np.empty((max(2 * len(self.params), 64), maps.shape[1]))
+        self._buf[:len(self.params)] = maps
+        self._n = len(self.params)
+
+    @property
+    def maps(self) -> np.ndarray:
+        return self._buf[:self._n]
+
+    def append(self, p, v):
+        if self._n == self._buf.shape[0]:
+            grown = np.empty((2 * self._n, self._buf.shape[1]))
+            grown[:self._n] = self._buf[:self._n]
+            self._buf = grown
+        self._buf[self._n] = v
+        self.params.append(p)
+        self._n += 1
+
+
 class _BudgetExhausted(Exception):
     """Raised inside an objective callback when the evaluation budget is spent."""
 
@@ -351,6 +389,7 @@ class AdjointSearch:
     (0.1, 0.05, 0.03, 0.02)), ``starts`` (block starts per slot, default 3),
     ``block_iterations`` (L-BFGS-B iterations per start, default 10), ``polish``
     (share of the budget kept for a final joint refinement, default 0: it did not help on V-A),
+    ``diverse_starts`` (block starts with distinct beacon positions / ``r_v``, default True),
     ``refine_top`` / ``row_rounds`` (joint mode: combinations refined, rounds of r_v moves).
     """
 
@@ -358,7 +397,7 @@ class AdjointSearch:
 
     def __init__(self, *, mode: str = "blocks", library_fraction: float = 0.25, restarts: int = 8,
                  refine_top: int = 2, widths=(0.1, 0.05, 0.03, 0.02), row_rounds: int = 2, starts: int = 3,
-                 block_iterations: int = 10, polish: float = 0.0, initial=None):
+                 block_iterations: int = 10, polish: float = 0.0, diverse_starts: bool = True, initial=None):
         if mode not in ("blocks", "joint"):
             raise ValueError(f"AdjointSearch mode {mode!r}: expected 'blocks' or 'joint'")
         self.mode = mode
@@ -370,6 +409,7 @@ class AdjointSearch:
         self.starts = int(starts)
         self.block_iterations = int(block_iterations)
         self.polish = float(polish)
+        self.diverse_starts = bool(diverse_starts)
         self.initial = initial
 
     @staticmethod
@@ -397,20 +437,23 @@ class AdjointSearch:
     @staticmethod
     def _score(objective: Objective, V, width):
         """Exact metric, ties broken by the smooth surrogate (vectorised over rows of V)."""
-        f = np.asarray(objective.value_of_total(V), dtype=float)
-        t = objective.target
-        mask = t > 0
-        z = (V[..., mask] - t[mask]) / width
-        if objective.metric == "f2":
-            s = np.mean(0.5 * (1 + np.tanh(0.5 * z)), axis=-1)
-        elif objective.metric == "f1":
-            s = np.mean(np.minimum(V[..., mask] / t[mask], 1.0), axis=-1)
-        else:
-            s = np.zeros(f.shape)
-        scale = 1.0 if objective.metric != "f3" else 0.0
-        return f + 1e-3 * scale * s
+        mask = objective.target > 0
+        return AdjointSearch._score_f(objective.metric, V[..., mask], objective.target[mask], width)
 
-    def combine(self, objective: Objective, lib_maps: np.ndarray, rng, width: float, start=None):
+    @staticmethod
+    def _score_f(metric, Vf, tf, width):
+        """:meth:`_score` on flower cells only (``Vf`` (..., M_F), ``tf`` (M_F,))."""
+        if metric == "f2":
+            f = np.mean(Vf >= tf, axis=-1)
+            s = np.mean(0.5 * (1 + np.tanh(0.5 * (Vf - tf) / width)), axis=-1)
+            return f + 1e-3 * s
+        ratio = np.minimum(Vf / tf, 1.0)
+        if metric == "f1":
+            f = np.mean(ratio, axis=-1)
+            return f + 1e-3 * f
+        return -np.abs(Vf - tf).sum(axis=-1)
+
+    def combine(self, objective: Objective, lib_maps: np.ndarray, rng, width: float, start=None, restarts=None):
         """Coordinate-exchange search for the best ``n``-tuple of library maps (from a
         greedy start, ``start`` if given, and random restarts).
 
@@ -418,34 +461,40 @@ class AdjointSearch:
         """
         n, L = objective.n, lib_maps.shape[0]
         w = objective.weights
+        mask = objective.target > 0
+        lib = np.ascontiguousarray(lib_maps[:, mask])
+        base = objective.base[mask]
+        tf = objective.target[mask]
+        metric = objective.metric
+        restarts = self.restarts if restarts is None else int(restarts)
         found = {}
-        for rep in range(max(1, self.restarts) + (start is not None)):
-            if start is not None and rep == max(1, self.restarts):
+        for rep in range(max(1, restarts) + (start is not None)):
+            if start is not None and rep == max(1, restarts):
                 idx = list(start)
             elif rep == 0:   # greedy
                 idx = []
-                V = objective.base.copy()
+                V = base.copy()
                 for j in range(n):
-                    s = self._score(objective, V[None, :] + w[j] * lib_maps, width)
-                    k = int(np.argmax(s))
+                    sc = self._score_f(metric, V[None, :] + w[j] * lib, tf, width)
+                    k = int(np.argmax(sc))
                     idx.append(k)
-                    V = V + w[j] * lib_maps[k]
+                    V = V + w[j] * lib[k]
             else:
                 idx = list(rng.integers(0, L, size=n))
             for _ in range(20):
                 changed = False
                 for j in range(n):
-                    V_rest = objective.base + sum(w[i] * lib_maps[idx[i]] for i in range(n) if i != j)
-                    s = self._score(objective, V_rest[None, :] + w[j] * lib_maps, width)
-                    k = int(np.argmax(s))
-                    if k != idx[j] and s[k] > s[idx[j]]:
+                    V_rest = base + sum(w[i] * lib[idx[i]] for i in range(n) if i != j)
+                    sc = self._score_f(metric, V_rest[None, :] + w[j] * lib, tf, width)
+                    k = int(np.argmax(sc))
+                    if k != idx[j] and sc[k] > sc[idx[j]]:
                         idx[j] = k
                         changed = True
                 if not changed:
                     break
-            V = objective.base + sum(w[i] * lib_maps[idx[i]] for i in range(n))
+            V = base + sum(w[i] * lib[idx[i]] for i in range(n))
             key = tuple(idx)
-            found[key] = float(self._score(objective, V[None, :], width)[0])
+            found[key] = float(self._score_f(metric, V[None, :], tf, width)[0])
         return sorted(((s, k) for k, s in found.items()), reverse=True)
 
     # ---- gradient refinement ---------------------------------------------------------
@@ -547,10 +596,27 @@ class AdjointSearch:
             return None
         return best["p"], best["v"], best["u"]
 
+    def _pick_starts(self, space, lib_params, order):
+        """The first ``starts`` entries of ``order``; with ``diverse_starts`` skipping entries
+        whose beacon lies within 10% of the box (and same ``r_v``) of one already picked."""
+        k = max(1, self.starts)
+        if not self.diverse_starts:
+            return order[:k]
+        picked, keys = [], []
+        for i in order:
+            u, r = space.from_params(lib_params[i])
+            key = (r, u[-2], u[-1])
+            if any(r == kr and abs(u[-2] - kx) < 0.1 and abs(u[-1] - ky) < 0.1 for kr, kx, ky in keys):
+                continue
+            picked.append(i)
+            keys.append(key)
+            if len(picked) >= k:
+                break
+        return picked
+
     def _run_blocks(self, space, evaluator, objective, lib_params, lib_maps, idx, rng, budget_end, record):
         n, w = objective.n, objective.weights
-        lib_params = list(lib_params)
-        lib_maps = [m for m in lib_maps]
+        lib = _Library(lib_params, lib_maps)
         idx = list(idx)
         polish_budget = int(self.polish * (budget_end - evaluator.count)) if n > 1 else 0
         block_end = budget_end - polish_budget
@@ -560,41 +626,38 @@ class AdjointSearch:
             for j in range(n):
                 if evaluator.count + 2 * GRADIENT_COST > block_end:
                     break
-                maps = np.stack([lib_maps[i] for i in idx])
+                maps = lib.maps[idx]
                 V_rest = objective.total(maps) - w[j] * maps[j]
-                L = np.stack(lib_maps)
-                sc = self._score(objective, V_rest[None, :] + w[j] * L, width)
+                sc = self._score(objective, V_rest[None, :] + w[j] * lib.maps, width)
                 order = [idx[j]] + [int(k) for k in np.argsort(-sc, kind="stable") if int(k) != idx[j]]
-                starts = order[:max(1, self.starts)]
+                starts = self._pick_starts(space, lib.params, order)
                 for k in starts:
-                    out = self._block(space, evaluator, objective, V_rest, j, space.from_params(lib_params[k]),
+                    out = self._block(space, evaluator, objective, V_rest, j, space.from_params(lib.params[k]),
                                       width, block_end)
                     if out is None:
                         break
                     p, v, _ = out
-                    lib_params.append(p)
-                    lib_maps.append(np.asarray(v))
+                    lib.append(p, v)
                     # the neighbouring rows of the refined sortie (cheap discrete moves)
                     for dr in (-1, 1):
                         r2 = p.switch_row + dr
                         if space.r_lo <= r2 <= space.r_hi and evaluator.count + 1 <= block_end:
                             u2, _ = space.from_params(p)
                             p2 = space.to_params(u2, r2)
-                            lib_params.append(p2)
-                            lib_maps.append(np.asarray(evaluator.visits([p2])[0]))
-                L = np.stack(lib_maps)
-                sc = self._score(objective, V_rest[None, :] + w[j] * L, width)
+                            lib.append(p2, evaluator.visits([p2])[0])
+                sc = self._score(objective, V_rest[None, :] + w[j] * lib.maps, width)
                 k = int(np.argmax(sc))
                 if sc[k] > sc[idx[j]]:
                     idx[j] = k
-                record([lib_params[i] for i in idx], np.stack([lib_maps[i] for i in idx]))
+                record([lib.params[i] for i in idx], lib.maps[idx])
             # re-assign sorties over the enlarged library (no model evaluations)
-            L = np.stack(lib_maps)
-            combos = self.combine(objective, L, rng, width, start=idx)
-            if combos and combos[0][0] > float(self._score(objective, objective.total(L[idx])[None, :], width)[0]):
+            combos = self.combine(objective, lib.maps, rng, width, start=idx)
+            if combos and combos[0][0] > float(self._score(objective, objective.total(lib.maps[idx])[None, :],
+                                                           width)[0]):
                 idx = list(combos[0][1])
-            record([lib_params[i] for i in idx], L[idx])
+            record([lib.params[i] for i in idx], lib.maps[idx])
             cycle += 1
+        lib_params = lib.params
         if polish_budget > 0 and evaluator.count + n * GRADIENT_COST * 2 <= budget_end:
             U = np.stack([space.from_params(lib_params[i])[0] for i in idx])
             R = np.array([lib_params[i].switch_row for i in idx], dtype=int)
@@ -676,7 +739,7 @@ class Planner:
     ----------
     scenario : Scenario
     optimizer : str or optimiser object (``metropolis``, ``adjoint``)
-    budget : macro evaluations per ``plan`` call (default :data:`DEFAULT_BUDGET`)
+    budget : macro evaluations per ``plan`` call (default :func:`default_budget`: per sortie planned)
     seed : int
     scheme, accounting : the macro scheme and the multi-sortie accounting
     metric : default the scenario's objective metric
@@ -700,7 +763,7 @@ class Planner:
         else:
             self.optimizer = optimizer
         self.optimizer_name = getattr(self.optimizer, "name", str(optimizer))
-        self.budget = int(budget if budget is not None else DEFAULT_BUDGET.get(self.optimizer_name, 3000))
+        self.budget = None if budget is None else int(budget)
         self.seed = int(seed)
         self.scheme = scheme
         self.accounting = accounting
@@ -712,6 +775,10 @@ class Planner:
         self.last_info: dict = {}
         self._models = {}
         self.total_evaluations = 0
+
+    def budget_for(self, n_sorties: int) -> int:
+        """The evaluation budget of a plan of ``n_sorties`` sorties."""
+        return self.budget if self.budget is not None else default_budget(self.optimizer_name, n_sorties)
 
     def model(self, drift=None):
         """The macro model the hive plans with (cached per drift)."""
@@ -740,7 +807,8 @@ class Planner:
         if isinstance(self.optimizer, AdjointSearch):
             kwargs["library_rng"] = np.random.default_rng(
                 np.random.SeedSequence(entropy=self.seed, spawn_key=(int(sortie_index), 1)))
-        res = self.optimizer.run(self.space, evaluator, objective, self.budget, rng, progress=self.progress,
+        budget = self.budget_for(n_sorties)
+        res = self.optimizer.run(self.space, evaluator, objective, budget, rng, progress=self.progress,
                                  **kwargs)
         params = [p.for_rows(self.layout.num_rows) for p in res["params"]]
         for p in params:
@@ -748,7 +816,7 @@ class Planner:
         maps = evaluator.visits(params)
         self.total_evaluations += evaluator.count
         info = {k: v for k, v in res.items() if k not in ("params", "maps")}
-        info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=self.budget,
+        info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=budget,
                     wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
                     n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],
                     metric=self.metric, accounting=self.accounting, scheme=self.scheme,

@@ -10,11 +10,11 @@ in process and over ROS 2.
 
 from __future__ import annotations
 
-from .optimize import DEFAULT_BUDGET, OPTIMIZERS, Planner
+from .optimize import DEFAULT_BUDGET, OPTIMIZERS, Planner, default_budget
 from .strategy import HORIZONS, MODES, SortieStrategy
 from .wind_estimation import DriftEstimator
 
-__all__ = ["OPTIMIZERS", "DEFAULT_BUDGET", "build_strategy", "build_planner"]
+__all__ = ["OPTIMIZERS", "DEFAULT_BUDGET", "default_budget", "build_strategy", "build_planner"]
 
 DEFAULT_OPTIMIZER = "adjoint"
 
@@ -41,7 +41,8 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
     strategy : "open" | "closed"
         Default ``scenario.objective.strategy``.
     optimizer : one of :data:`OPTIMIZERS` (default ``"adjoint"``; ``"metropolis"`` is the paper's).
-    budget : macro evaluations per plan (default :data:`DEFAULT_BUDGET` of the optimiser).
+    budget : macro evaluations per plan (default :func:`default_budget`: 1000 per sortie
+        planned for ``adjoint``, 2000 for ``metropolis``).
     seed : int
         The optimiser's seed (the plan before sortie ``j`` uses the stream
         ``SeedSequence(seed, spawn_key=(j,))``).
@@ -69,7 +70,8 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         estimator = DriftEstimator(scenario, scheme=estimator_scheme or scheme, robots=planner.robots)
     strat = SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
                            predictor=planner.predict)
-    strat.settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget,
+    n_plan = scenario.objective.sorties if mode == "open" or horizon == "remaining" else 1
+    strat.settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget_for(n_plan),
                       "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
                       "estimator_scheme": (estimator_scheme or scheme) if wind_estimation else None,
                       "accounting": accounting, "horizon": horizon, "robots": planner.robots,

@@ -13,7 +13,7 @@ from bee_agent.params import dump_params_file
 from field_world.scenario import load_scenario
 
 from .. import metrics
-from ..optimize import DEFAULT_BUDGET, OPTIMIZERS
+from ..optimize import DEFAULT_BUDGET_PER_SORTIE, OPTIMIZERS
 from ..strategy import HORIZONS, MODES
 from .common import add_model_options, add_scenario_option, write_json
 
@@ -33,8 +33,9 @@ def add_parser(sub):
                    help="adjoint (library + combination + adjoint-gradient refinement, default) or "
                         "metropolis (the paper's)")
     p.add_argument("--budget", type=int, default=None, metavar="EVALS",
-                   help="macro evaluations (single-sortie solves) per plan; default "
-                        + ", ".join(f"{k} {v}" for k, v in DEFAULT_BUDGET.items()))
+                   help="macro evaluations (single-sortie solves) per plan; default per sortie planned: "
+                        + ", ".join(f"{k} {v}" for k, v in DEFAULT_BUDGET_PER_SORTIE.items())
+                        + " (open loop plans all sorties at once, closed loop one)")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimiser and of the micro model (default 0)")
     p.add_argument("--wind-estimation", action="store_true",
                    help="closed loop: fit the wind to the uploads before each sortie and plan with it")
@@ -142,7 +143,10 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     n = int(robots or scenario.swarm.robots)
     beta = scenario.objective.sorties
     plans = 1 if mode == "open" else beta
-    per_plan = budget if budget is not None else DEFAULT_BUDGET[optimizer]
+    from ..optimize import default_budget
+
+    n_plan = beta if (mode == "open" or horizon == "remaining") else 1
+    per_plan = budget if budget is not None else default_budget(optimizer, n_plan)
     prog = Progress(per_plan * plans, desc=f"optimize {scenario.name}") if progress else None
     strat = build_strategy(scenario, strategy=mode, optimizer=optimizer, budget=budget, seed=seed,
                            wind_estimation=wind_estimation, scheme=scheme, accounting=accounting, horizon=horizon,

@@ -169,9 +169,9 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
     from bee_interfaces.msg import SortieBroadcast, VisitUpload
 
     from bee_agent.params import SortieParams
-    from swarm_sim.broadcast import Broadcast
+    from bee_agent.broadcast import Broadcast
     from swarm_sim.node import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
-    from swarm_sim.ros_convert import broadcast_to_msg
+    from hive_supervisor.ros_convert import broadcast_to_msg
 
     ex, nodes = make_graph(ros_context, tmp_path, shards=1, hive=False, swarm_backend="numpy")
     swarm = nodes["swarm_0"]

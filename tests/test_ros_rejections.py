@@ -204,8 +204,8 @@ class SwarmGraph:
 
     def broadcast(self, **kw):
         from bee_agent.params import SortieParams
-        from swarm_sim.broadcast import Broadcast
-        from swarm_sim.ros_convert import broadcast_to_msg
+        from bee_agent.broadcast import Broadcast
+        from hive_supervisor.ros_convert import broadcast_to_msg
 
         b = Broadcast.from_params(SortieParams(5.0, 3.0, [0.8] * 3, -10.0, 20.0, 2), experiment_id="expA",
                                   sortie_index=1, sortie_count=3, robot_count=300, shard_count=2,

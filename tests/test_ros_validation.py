@@ -1,5 +1,5 @@
 """Plain unit tests (no ROS graph) of the inbound validation used by the nodes:
-hive_supervisor.uploads.UploadCollector and swarm_sim.broadcast."""
+hive_supervisor.uploads.UploadCollector and bee_agent.broadcast."""
 
 import copy
 import os
@@ -11,7 +11,7 @@ import pytest
 from bee_agent.params import SortieParams
 from field_world.scenario import load_scenario
 from hive_supervisor.uploads import ACCEPTED, DUPLICATE, Upload, UploadCollector, UploadRejected, shard_share
-from swarm_sim.broadcast import FLY, IGNORE, Broadcast, BroadcastRejected, BroadcastTracker, validate_broadcast
+from bee_agent.broadcast import FLY, IGNORE, Broadcast, BroadcastRejected, BroadcastTracker, validate_broadcast
 
 SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
 

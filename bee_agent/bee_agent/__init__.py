@@ -1,6 +1,7 @@
 """The robot bee's controller of Section II-C, vectorised over many robots.
 
 * :mod:`bee_agent.params`   -- the per-sortie parameters broadcast by the hive (eq. 15).
+* :mod:`bee_agent.broadcast` -- a whole sortie broadcast as a robot receives it, and its validation.
 * :mod:`bee_agent.velocity` -- the velocity field of eq. (1), plus an optional wind.
 * :mod:`bee_agent.controller` -- hover/fly decisions and per-cell visit recording.
 

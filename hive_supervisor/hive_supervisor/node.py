@@ -60,7 +60,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from field_world.ros_convert import declare_parameters, exit_watchdog, layout_from_msg
 from field_world.scenario import load_scenario
-from swarm_sim.broadcast import Broadcast
+from bee_agent.broadcast import Broadcast
 
 from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
 from .uploads import DUPLICATE, UploadCollector, UploadRejected
@@ -461,26 +461,13 @@ class HiveSupervisorNode(Node):
 
 
 def _write_optimize_results(out_dir, scenario, strategy, closed, *, plots=True):
-    """Write the files of ``pollinate optimize --strategy closed --out DIR`` for this run.
-
-    ``closed`` is :meth:`HiveSupervisorNode.result_dict` (the shape of
-    :func:`hive_supervisor.offline.run_closed_loop_in_process`). When the offline side
-    offers a writer (``offline.write_closed_loop_results``) it is used; otherwise the
-    closed-loop branch of :func:`hive_supervisor.cli.optimize.optimize_scenario` is
-    followed here with its own helpers: ``params.yaml``, ``result.json``, ``trace.png``,
-    ``visits.png``. There is no micro-model validation (``validation_runs`` 0): the
-    hive does not know the wind, it only has the uploads."""
-    from . import offline
-
-    writer = getattr(offline, "write_closed_loop_results", None)
-    if writer is not None:
-        return writer(out_dir, scenario, strategy, closed, plots=plots)
-
-    from bee_agent.params import dump_params_file
-
-    from .cli.common import write_json
-    from .cli.optimize import _figures, _plain
+    """Write the files of ``pollinate optimize --strategy closed --out DIR`` for this run
+    (:mod:`hive_supervisor.results`): ``params.yaml``, ``result.json``, ``trace.png``,
+    ``visits.png``. ``closed`` is :meth:`HiveSupervisorNode.result_dict` (the shape of
+    :func:`hive_supervisor.offline.run_closed_loop_in_process`). There is no micro-model
+    validation (``validation_runs`` 0): the hive does not know the wind, only the uploads."""
     from .evaluation import evaluate_macro
+    from .results import closed_loop_section, macro_section, write_result_files
 
     settings = dict(getattr(strategy, "settings", {}) or {})
     scheme = settings.get("scheme", "paper")
@@ -489,42 +476,22 @@ def _write_optimize_results(out_dir, scenario, strategy, closed, *, plots=True):
     n = int(closed["robots"])
     params = list(closed["params"])
     traces = [r.extra.get("trace", []) for r in strategy.records]
-    est = strategy.drift_estimator
     result = {"scenario": scenario.name, "scenario_source": scenario.source, "settings": settings,
               "robots": n, "sorties": scenario.objective.sorties, "validation_runs": 0,
               "transport": "ros2", "experiment_id": closed.get("experiment_id")}
     result["evaluations"] = int(sum(int(r.extra.get("evaluations", 0)) for r in strategy.records))
-    result["closed_loop"] = {
-        "true_wind": closed["true_wind"],
-        "final_drift_estimate": closed["final_drift_estimate"],
-        "final_micro_metrics": closed["final_metrics"],
-        "shard_count": closed["shard_count"],
-        "wall_time": closed["wall_time"],
-        "estimator_evaluations": None if est is None else int(est.evaluations),
-        "sorties": [{k: v for k, v in s.items() if k not in ("predicted_visits",)} for s in closed["sorties"]],
-    }
+    result["closed_loop"] = closed_loop_section(closed, strategy)
     result["wall_time_optimization"] = float(sum(s["plan_wall_time"] for s in closed["sorties"]))
     result["params"] = [p.to_mapping() for p in params]
     macro = evaluate_macro(scenario, params, scheme=scheme, accounting=accounting, robots=n)
-    result["macro"] = {k: macro[k] for k in ("f1", "f2", "f3", "cultivar_mean_visits", "per_sortie_total_visits")}
-    if "cultivar_ratio" in macro:
-        result["macro"]["cultivar_ratio"] = macro["cultivar_ratio"]
-    result["macro"]["note"] = ("closed loop: macro metrics of the flown parameter sequence re-evaluated "
-                               "open loop, without wind")
+    result["macro"] = macro_section(macro, closed_loop=True)
     result["trace"] = traces
     result["wall_time"] = closed["wall_time"]
-    os.makedirs(out_dir, exist_ok=True)
-    summary = {f"macro_{k}": float(result["macro"][k]) for k in ("f1", "f2", "f3")}
-    summary.update({f"closed_loop_{k}": float(closed["final_metrics"][k]) for k in ("f1", "f2", "f3")})
-    dump_params_file(os.path.join(out_dir, "params.yaml"), params,
-                     name=f"{scenario.name}-{strategy.mode}-{optimizer}",
-                     description=f"hive_supervisor_node (ROS 2) --scenario {scenario.name} --strategy "
-                                 f"{strategy.mode} --optimizer {optimizer} --seed {closed['seed']} (N={n}, "
-                                 f"{closed['shard_count']} shard(s), {scheme}, {accounting})",
-                     metrics=summary)
-    write_json(os.path.join(out_dir, "result.json"), _plain(result))
-    if plots:
-        _figures(scenario, result, macro, None, closed, traces, strategy, out_dir)
+    write_result_files(out_dir, scenario, strategy, result, params, macro, None, closed, traces, plots=plots,
+                       name=f"{scenario.name}-{strategy.mode}-{optimizer}",
+                       description=f"hive_supervisor_node (ROS 2) --scenario {scenario.name} --strategy "
+                                   f"{strategy.mode} --optimizer {optimizer} --seed {closed['seed']} (N={n}, "
+                                   f"{closed['shard_count']} shard(s), {scheme}, {accounting})")
     return result
 
 

@@ -9,10 +9,35 @@ from __future__ import annotations
 
 import numpy as np
 
-from field_world.ros_convert import layout_from_msg, layout_to_msg, to_numpy  # noqa: F401 (re-exported)
-from swarm_sim.ros_convert import broadcast_from_msg, broadcast_to_msg  # noqa: F401 (re-exported)
+from bee_agent.broadcast import Broadcast
+from field_world.ros_convert import f64_array, to_numpy
 
 from .uploads import Upload
+
+
+def broadcast_to_msg(b: Broadcast, *, stamp=None):
+    """A ``bee_interfaces/SortieBroadcast`` carrying ``b`` (hive side)."""
+    from bee_interfaces.msg import SortieBroadcast
+
+    msg = SortieBroadcast()
+    if stamp is not None:
+        msg.stamp = stamp
+    msg.experiment_id = str(b.experiment_id)
+    msg.sortie_index = int(b.sortie_index)
+    msg.sortie_count = int(b.sortie_count)
+    msg.robot_count = int(b.robot_count)
+    msg.shard_count = int(b.shard_count)
+    msg.sortie_duration = float(b.sortie_duration)
+    msg.time_step = float(b.time_step)
+    msg.k_fly = float(b.k_fly)
+    msg.speed = float(b.speed)
+    msg.diffusion = float(b.diffusion)
+    msg.hover_rate_per_row = f64_array(b.hover_rate_per_row)
+    msg.beacon_x = float(b.beacon_x)
+    msg.beacon_y = float(b.beacon_y)
+    msg.switch_row = int(b.switch_row)
+    msg.seed = int(b.seed)
+    return msg
 
 
 def upload_from_msg(msg) -> Upload:

@@ -50,7 +50,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from field_world.ros_convert import declare_parameters, exit_watchdog, layout_from_msg
 
-from .broadcast import FLY, BroadcastRejected, BroadcastTracker
+from bee_agent.broadcast import FLY, BroadcastRejected, BroadcastTracker
 from .micro import BACKENDS, BOUNDARIES, MicroModel, shard_share
 from .ros_convert import broadcast_from_msg, upload_msg
 

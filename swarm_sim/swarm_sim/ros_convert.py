@@ -1,6 +1,6 @@
-"""SortieBroadcast / VisitUpload messages <-> the swarm's plain Python objects.
+"""The swarm's side of the ROS messages: broadcasts in, uploads out.
 
-``bee_agent`` and :mod:`swarm_sim.broadcast` are ROS-free; the node converts at its
+``bee_agent`` (including :mod:`bee_agent.broadcast`) is ROS-free; the node converts at its
 edge with these helpers (message types imported lazily). float64[] fields are filled
 from ``array.array('d')`` buffers (see :func:`field_world.ros_convert.f64_array`) and
 read with the buffer protocol, never element by element.
@@ -12,32 +12,7 @@ import numpy as np
 
 from field_world.ros_convert import f64_array, to_numpy
 
-from .broadcast import Broadcast
-
-
-def broadcast_to_msg(b: Broadcast, *, stamp=None):
-    """A ``bee_interfaces/SortieBroadcast`` carrying ``b`` (hive side)."""
-    from bee_interfaces.msg import SortieBroadcast
-
-    msg = SortieBroadcast()
-    if stamp is not None:
-        msg.stamp = stamp
-    msg.experiment_id = str(b.experiment_id)
-    msg.sortie_index = int(b.sortie_index)
-    msg.sortie_count = int(b.sortie_count)
-    msg.robot_count = int(b.robot_count)
-    msg.shard_count = int(b.shard_count)
-    msg.sortie_duration = float(b.sortie_duration)
-    msg.time_step = float(b.time_step)
-    msg.k_fly = float(b.k_fly)
-    msg.speed = float(b.speed)
-    msg.diffusion = float(b.diffusion)
-    msg.hover_rate_per_row = f64_array(b.hover_rate_per_row)
-    msg.beacon_x = float(b.beacon_x)
-    msg.beacon_y = float(b.beacon_y)
-    msg.switch_row = int(b.switch_row)
-    msg.seed = int(b.seed)
-    return msg
+from bee_agent.broadcast import Broadcast
 
 
 def broadcast_from_msg(msg) -> Broadcast:

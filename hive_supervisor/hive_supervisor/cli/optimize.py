@@ -9,13 +9,13 @@ import time
 
 import numpy as np
 
-from bee_agent.params import dump_params_file
 from field_world.scenario import load_scenario
 
 from .. import metrics
 from ..optimize import DEFAULT_BUDGET_PER_SORTIE, OPTIMIZERS
+from ..results import closed_loop_section, macro_section, write_result_files
 from ..strategy import HORIZONS, MODES
-from .common import add_model_options, add_scenario_option, write_json
+from .common import add_model_options, add_scenario_option
 
 
 def add_parser(sub):
@@ -105,27 +105,6 @@ class Progress:
             self.bar.close()
 
 
-def _plain(obj):
-    """JSON-ready copy: arrays to lists, SortieParams to mappings, numpy scalars to floats."""
-    from bee_agent.params import SortieParams
-
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items() if not str(k).startswith("_")}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating,)):
-        return float(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, SortieParams):
-        return obj.to_mapping()
-    return obj
-
-
 # ------------------------------------------------------------------------------------
 def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=None, seed=0, wind_estimation=False,
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
@@ -155,7 +134,6 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     t0 = time.perf_counter()
     result = {"scenario": scenario.name, "scenario_source": scenario.source, "settings": dict(strat.settings),
               "robots": n, "sorties": beta, "validation_runs": int(validation_runs)}
-    target = scenario.layout.target_visits_per_cell
     if mode == "open":
         params = [strat.next_sortie()]
         info = strat.records[0].extra
@@ -179,28 +157,13 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
         opt_wall = time.perf_counter() - t0
         traces = [r.extra.get("trace", []) for r in strat.records]
         result["evaluations"] = int(sum(int(r.extra.get("evaluations", 0)) for r in strat.records))
-        est = strat.drift_estimator
-        result["closed_loop"] = {
-            "true_wind": closed["true_wind"],
-            "final_drift_estimate": closed["final_drift_estimate"],
-            "final_micro_metrics": closed["final_metrics"],
-            "shard_count": closed["shard_count"],
-            "wall_time": closed["wall_time"],
-            "estimator_evaluations": None if est is None else int(est.evaluations),
-            "sorties": [{k: v for k, v in s.items() if k not in ("predicted_visits",)} for s in closed["sorties"]],
-        }
+        result["closed_loop"] = closed_loop_section(closed, strat)
     if prog:
         prog.close()
     result["wall_time_optimization"] = opt_wall
     result["params"] = [p.to_mapping() for p in params]
     macro = evaluate_macro(scenario, params, scheme=scheme, accounting=accounting, robots=n)
-    result["macro"] = {k: macro[k] for k in ("f1", "f2", "f3", "cultivar_mean_visits", "per_sortie_total_visits")}
-    if "cultivar_ratio" in macro:
-        result["macro"]["cultivar_ratio"] = macro["cultivar_ratio"]
-    if mode == "closed":
-        # what the hive predicted for each sortie, from the visits recorded before it
-        result["macro"]["note"] = ("closed loop: macro metrics of the flown parameter sequence re-evaluated "
-                                   "open loop, without wind")
+    result["macro"] = macro_section(macro, closed_loop=(mode == "closed"))
     micro = None
     if validation_runs and validation_runs > 0:
         t1 = time.perf_counter()
@@ -228,63 +191,11 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     result["trace"] = traces[0] if mode == "open" else traces
     result["wall_time"] = time.perf_counter() - t0
     if out:
-        os.makedirs(out, exist_ok=True)
-        summary = {f"macro_{k}": float(result["macro"][k]) for k in ("f1", "f2", "f3")}
-        if micro is not None:
-            summary.update({f"micro_{k}_mean": float(micro["per_run"][k]["mean"]) for k in ("f1", "f2", "f3")})
-        if closed is not None:
-            summary.update({f"closed_loop_{k}": float(closed["final_metrics"][k]) for k in ("f1", "f2", "f3")})
-        dump_params_file(os.path.join(out, "params.yaml"), params,
-                         name=f"{scenario.name}-{mode}-{optimizer}",
-                         description=f"pollinate optimize --scenario {scenario.name} --strategy {mode} "
-                                     f"--optimizer {optimizer} --seed {seed} (N={n}, {scheme}, {accounting})",
-                         metrics=summary)
-        write_json(os.path.join(out, "result.json"), _plain(result))
-        if plots:
-            _figures(scenario, result, macro, micro, closed, traces, strat, out)
+        write_result_files(out, scenario, strat, result, params, macro, micro, closed, traces, plots=plots,
+                           name=f"{scenario.name}-{mode}-{optimizer}",
+                           description=f"pollinate optimize --scenario {scenario.name} --strategy {mode} "
+                                       f"--optimizer {optimizer} --seed {seed} (N={n}, {scheme}, {accounting})")
     return result
-
-
-def _figures(scenario, result, macro, micro, closed, traces, strat, out):
-    from ..plots_trace import plot_trace
-
-    metric = strat.planner.metric
-    if len(traces) == 1:
-        plot_trace(traces[0], os.path.join(out, "trace.png"), metric=metric,
-                   title=f"{scenario.name}: {result['settings']['optimizer']} ({result['settings']['strategy']} loop)")
-    else:
-        plot_trace(traces, os.path.join(out, "trace.png"), metric=metric,
-                   labels=[f"sortie {j + 1}" for j in range(len(traces))],
-                   title=f"{scenario.name}: {result['settings']['optimizer']} (closed loop, one plan per sortie)")
-    try:
-        from ..plots import plot_visit_maps
-    except ImportError:  # pragma: no cover - the lead's module
-        return
-    lay = scenario.layout
-    maps, titles = [], []
-    if closed is None:
-        mac = macro["per_sortie_visits"]
-        mic = micro["per_sortie_visits"] if micro is not None else None
-        for j in range(mac.shape[0]):
-            maps.append(mac[j]); titles.append(f"sortie {j + 1}: macro")
-            if mic is not None:
-                maps.append(mic[j]); titles.append(f"sortie {j + 1}: micro (mean of {micro['runs']})")
-        maps.append(mac.sum(axis=0)); titles.append("all sorties: macro")
-        if mic is not None:
-            maps.append(mic.sum(axis=0)); titles.append("all sorties: micro")
-    else:
-        for s in closed["sorties"]:
-            j = s["sortie"]
-            if s["predicted_visits"] is not None:
-                maps.append(s["predicted_visits"])
-                d = s["drift_estimate"]
-                titles.append(f"sortie {j}: macro" + (f" (drift {d[0]:.2f},{d[1]:.2f})" if d else ""))
-            maps.append(s["uploaded_visits"]); titles.append(f"sortie {j}: micro upload")
-        maps.append(np.sum([s["predicted_visits"] for s in closed["sorties"]], axis=0))
-        titles.append("all sorties: macro predictions")
-        maps.append(closed["visits"]); titles.append("all sorties: micro (recorded)")
-    plot_visit_maps(lay, maps, titles, os.path.join(out, "visits.png"), columns=2,
-                    suptitle=f"{scenario.name}: flower visits per sortie, macro vs micro")
 
 
 def run(args) -> int:

@@ -209,9 +209,9 @@ def _brief(r):
 
 
 def _plainify(obj):
-    from .optimize import _plain
+    from ..results import plain
 
-    return _plain(obj)
+    return plain(obj)
 
 
 # ------------------------------------------------------------------------------------

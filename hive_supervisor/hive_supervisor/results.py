@@ -1,0 +1,119 @@
+"""The result files of an optimisation run (``pollinate optimize --out DIR`` and the hive node).
+
+``DIR/params.yaml`` (loadable by ``pollinate evaluate --params``), ``DIR/result.json``,
+``DIR/trace.png`` (objective per iteration, like the paper's Fig. 2) and ``DIR/visits.png``
+(visit heat maps, macro vs micro per sortie, like Figs. 3-5). ROS-free and simulator-free:
+both the offline CLI and ``hive_supervisor_node`` write their results through here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from bee_agent.params import dump_params_file
+
+
+def plain(obj):
+    """JSON-ready copy: arrays to lists, SortieParams to mappings, numpy scalars to floats."""
+    from bee_agent.params import SortieParams
+
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items() if not str(k).startswith("_")}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, SortieParams):
+        return obj.to_mapping()
+    return obj
+
+
+
+def closed_loop_section(closed, strategy) -> dict:
+    """``result["closed_loop"]`` from a closed-loop run record (in process or over ROS 2)."""
+    est = strategy.drift_estimator
+    return {
+        "true_wind": closed["true_wind"],
+        "final_drift_estimate": closed["final_drift_estimate"],
+        "final_micro_metrics": closed["final_metrics"],
+        "shard_count": closed["shard_count"],
+        "wall_time": closed["wall_time"],
+        "estimator_evaluations": None if est is None else int(est.evaluations),
+        "sorties": [{k: v for k, v in s.items() if k not in ("predicted_visits",)} for s in closed["sorties"]],
+    }
+
+
+def macro_section(macro, *, closed_loop: bool) -> dict:
+    """``result["macro"]`` from :func:`hive_supervisor.evaluation.evaluate_macro`'s output."""
+    out = {k: macro[k] for k in ("f1", "f2", "f3", "cultivar_mean_visits", "per_sortie_total_visits")}
+    if "cultivar_ratio" in macro:
+        out["cultivar_ratio"] = macro["cultivar_ratio"]
+    if closed_loop:
+        out["note"] = ("closed loop: macro metrics of the flown parameter sequence re-evaluated "
+                       "open loop, without wind")
+    return out
+
+
+def write_result_files(out, scenario, strategy, result, params, macro, micro, closed, traces, *,
+                       name, description, plots=True) -> None:
+    """Write ``params.yaml``, ``result.json`` and (``plots``) ``trace.png``, ``visits.png``."""
+    os.makedirs(out, exist_ok=True)
+    summary = {f"macro_{k}": float(result["macro"][k]) for k in ("f1", "f2", "f3")}
+    if micro is not None:
+        summary.update({f"micro_{k}_mean": float(micro["per_run"][k]["mean"]) for k in ("f1", "f2", "f3")})
+    if closed is not None:
+        summary.update({f"closed_loop_{k}": float(closed["final_metrics"][k]) for k in ("f1", "f2", "f3")})
+    dump_params_file(os.path.join(out, "params.yaml"), params, name=name, description=description, metrics=summary)
+    with open(os.path.join(out, "result.json"), "w", encoding="utf-8") as fh:
+        json.dump(plain(result), fh, indent=1)
+        fh.write("\n")
+    if plots:
+        figures(scenario, result, macro, micro, closed, traces, strategy, out)
+
+
+def figures(scenario, result, macro, micro, closed, traces, strat, out):
+    from .plots_trace import plot_trace
+
+    metric = strat.planner.metric
+    if len(traces) == 1:
+        plot_trace(traces[0], os.path.join(out, "trace.png"), metric=metric,
+                   title=f"{scenario.name}: {result['settings']['optimizer']} ({result['settings']['strategy']} loop)")
+    else:
+        plot_trace(traces, os.path.join(out, "trace.png"), metric=metric,
+                   labels=[f"sortie {j + 1}" for j in range(len(traces))],
+                   title=f"{scenario.name}: {result['settings']['optimizer']} (closed loop, one plan per sortie)")
+    from .plots import plot_visit_maps
+    lay = scenario.layout
+    maps, titles = [], []
+    if closed is None:
+        mac = macro["per_sortie_visits"]
+        mic = micro["per_sortie_visits"] if micro is not None else None
+        for j in range(mac.shape[0]):
+            maps.append(mac[j]); titles.append(f"sortie {j + 1}: macro")
+            if mic is not None:
+                maps.append(mic[j]); titles.append(f"sortie {j + 1}: micro (mean of {micro['runs']})")
+        maps.append(mac.sum(axis=0)); titles.append("all sorties: macro")
+        if mic is not None:
+            maps.append(mic.sum(axis=0)); titles.append("all sorties: micro")
+    else:
+        for s in closed["sorties"]:
+            j = s["sortie"]
+            if s["predicted_visits"] is not None:
+                maps.append(s["predicted_visits"])
+                d = s["drift_estimate"]
+                titles.append(f"sortie {j}: macro" + (f" (drift {d[0]:.2f},{d[1]:.2f})" if d else ""))
+            maps.append(s["uploaded_visits"]); titles.append(f"sortie {j}: micro upload")
+        maps.append(np.sum([s["predicted_visits"] for s in closed["sorties"]], axis=0))
+        titles.append("all sorties: macro predictions")
+        maps.append(closed["visits"]); titles.append("all sorties: micro (recorded)")
+    plot_visit_maps(lay, maps, titles, os.path.join(out, "visits.png"), columns=2,
+                    suptitle=f"{scenario.name}: flower visits per sortie, macro vs micro")

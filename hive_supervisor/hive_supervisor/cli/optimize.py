@@ -81,12 +81,14 @@ class Progress:
     def __call__(self, evaluations, best):
         now = self.done_before + int(evaluations)
         self.best = best
+        # a plan that has not scored a candidate yet reports -inf: say so instead
+        best_text = f"{best:.4g}" if np.isfinite(best) else "(none yet)"
         if self.bar is not None:
             self.bar.update(max(0, now - self.last))
-            self.bar.set_postfix(best=f"{best:.4g}")
+            self.bar.set_postfix(best=best_text)
         else:
             while now / self.total >= self.next_line - 1e-12 and self.next_line <= 1.0 + 1e-9:
-                print(f"[optimize] {100 * self.next_line:3.0f}% {now} evaluations, best {best:.4g}, "
+                print(f"[optimize] {100 * self.next_line:3.0f}% {now} evaluations, best {best_text}, "
                       f"{time.perf_counter() - self.t0:.1f} s", file=self.stream, flush=True)
                 self.next_line += 0.1
         self.last = now

@@ -36,13 +36,17 @@ FLY = "fly"
 IGNORE = "ignore"
 
 
-class BroadcastRejected(ValueError):
-    """A broadcast the shard refuses; ``field`` is the message field at fault."""
+class MessageRejected(ValueError):
+    """An inbound message refused as a whole; ``field`` is the message field at fault."""
 
     def __init__(self, field_name: str, reason: str):
         super().__init__(f"{field_name}: {reason}")
         self.field = field_name
         self.reason = reason
+
+
+class BroadcastRejected(MessageRejected):
+    """A broadcast the shard refuses; ``field`` is the message field at fault."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -30,17 +30,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bee_agent.broadcast import MessageRejected
+
 ACCEPTED = "accepted"
 DUPLICATE = "duplicate"
 
 
-class UploadRejected(ValueError):
+class UploadRejected(MessageRejected):
     """An upload the hive refuses; ``field`` is the message field at fault."""
-
-    def __init__(self, field_name: str, reason: str):
-        super().__init__(f"{field_name}: {reason}")
-        self.field = field_name
-        self.reason = reason
 
 
 @dataclass(frozen=True, eq=False)

@@ -409,55 +409,15 @@ class HiveSupervisorNode(Node):
     def result_dict(self) -> dict:
         """The run in the form :func:`hive_supervisor.offline.run_closed_loop_in_process`
         returns (same keys; the uploads are what came over DDS, summed over shards)."""
-        from . import metrics
-        from .offline import _plain_info
+        from .results import closed_loop_record, sortie_entry
 
-        st, sc = self.strategy, self.scenario
-        target = sc.layout.target_visits_per_cell
-        sorties = []
-        after = np.zeros(sc.layout.num_cells)
-        for rec, row in zip(st.records, self.sortie_log):
-            visits = rec.uploaded_visits
-            after = after + visits
-            entry = {
-                "sortie": rec.index,
-                "params": rec.params.to_mapping(),
-                "drift_estimate": None if rec.drift_estimate is None else [float(x) for x in rec.drift_estimate],
-                "predicted_visits": None if rec.predicted_visits is None else np.asarray(rec.predicted_visits),
-                "uploaded_visits": np.asarray(visits),
-                "uploaded_total": float(np.sum(visits)),
-                "predicted_total": None if rec.predicted_visits is None else float(np.sum(rec.predicted_visits)),
-                "metrics_after": metrics.summary(after, sc.layout),
-                "plan": _plain_info(rec.extra),
-                "plan_wall_time": row["plan_s"],
-                "micro_wall_time": row["wait_s"],
-            }
-            if rec.predicted_visits is not None:
-                entry["predicted_metrics_after"] = metrics.all_metrics(after - visits + rec.predicted_visits, target)
-            sorties.append(entry)
-        final_drift = None
-        est = st.drift_estimator
-        if est is not None and st.records:
-            final_drift = [float(x) for x in est.estimate([r.params for r in st.records],
-                                                          [r.uploaded_visits for r in st.records])]
-        total = st.recorded_visits
-        return {
-            "mode": st.mode,
-            "horizon": st.horizon,
-            "seed": int(self.seed),
-            "shard_count": int(self.shard_count),
-            "robots": int(sc.swarm.robots),
-            "true_wind": None,            # the hive does not know the wind
-            "sorties": sorties,
-            "params": [r.params for r in st.records],
-            "uploads": np.stack([r.uploaded_visits for r in st.records]),
-            "visits": total,
-            "final_metrics": metrics.summary(total, sc.layout),
-            "final_drift_estimate": final_drift,
-            "wall_time": time.monotonic() - self._t0,
-            "transport": "ros2",
-            "experiment_id": self.experiment_id,
-        }
+        sorties = [sortie_entry(self.strategy, rec.index, plan_wall_time=row["plan_s"], micro_wall_time=row["wait_s"])
+                   for rec, row in zip(self.strategy.records, self.sortie_log)]
+        out = closed_loop_record(self.strategy, sorties, seed=self.seed, shard_count=self.shard_count,
+                                 robots=self.scenario.swarm.robots, true_wind=None,   # the hive does not know it
+                                 wall_time=time.monotonic() - self._t0)
+        out.update(transport="ros2", experiment_id=self.experiment_id)
+        return out
 
 
 def _write_optimize_results(out_dir, scenario, strategy, closed, *, plots=True):

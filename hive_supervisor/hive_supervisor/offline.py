@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
-from . import metrics
+from .results import closed_loop_record, sortie_entry
 
 
 def _robots_of(strategy, scenario, robots):
@@ -45,7 +43,6 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
     wind = scenario.wind or (0.0, 0.0)
     micro = MicroModel(scenario.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt,
                        wind=(float(wind[0]), float(wind[1])), backend=micro_backend)
-    target = scenario.layout.target_visits_per_cell
     sorties = []
     t_start = time.perf_counter()
     while not strategy.done:
@@ -53,27 +50,11 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
         t0 = time.perf_counter()
         params = strategy.next_sortie()
         t_plan = time.perf_counter() - t0
-        rec = strategy.records[j - 1]
         t1 = time.perf_counter()
         visits = micro.run_sortie_sharded(params, n, seed=seed, sortie_index=j, shard_count=int(shard_count))
         t_fly = time.perf_counter() - t1
         strategy.record_upload(j, visits)
-        after = strategy.recorded_visits
-        entry = {
-            "sortie": j,
-            "params": params.to_mapping(),
-            "drift_estimate": None if rec.drift_estimate is None else [float(x) for x in rec.drift_estimate],
-            "predicted_visits": None if rec.predicted_visits is None else np.asarray(rec.predicted_visits),
-            "uploaded_visits": np.asarray(visits),
-            "uploaded_total": float(np.sum(visits)),
-            "predicted_total": None if rec.predicted_visits is None else float(np.sum(rec.predicted_visits)),
-            "metrics_after": metrics.summary(after, scenario.layout),
-            "plan": _plain_info(rec.extra),
-            "plan_wall_time": t_plan,
-            "micro_wall_time": t_fly,
-        }
-        if rec.predicted_visits is not None:
-            entry["predicted_metrics_after"] = metrics.all_metrics(after - visits + rec.predicted_visits, target)
+        entry = sortie_entry(strategy, j, plan_wall_time=t_plan, micro_wall_time=t_fly)
         sorties.append(entry)
         if progress is not None:
             m = entry["metrics_after"]
@@ -81,29 +62,5 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
             progress(f"sortie {j}/{strategy.sortie_count}: f1={m['f1']:.3f} f2={m['f2']:.3f} f3={m['f3']:.0f}"
                      + (f" drift_est=({drift[0]:.2f},{drift[1]:.2f})" if drift else "")
                      + f" plan {t_plan:.1f}s micro {t_fly:.1f}s")
-    final_drift = None
-    est = strategy.drift_estimator
-    if est is not None and strategy.records:
-        final_drift = [float(x) for x in est.estimate([r.params for r in strategy.records],
-                                                      [r.uploaded_visits for r in strategy.records])]
-    total = strategy.recorded_visits
-    return {
-        "mode": strategy.mode,
-        "horizon": strategy.horizon,
-        "seed": int(seed),
-        "shard_count": int(shard_count),
-        "robots": n,
-        "true_wind": [float(wind[0]), float(wind[1])],
-        "sorties": sorties,
-        "params": [r.params for r in strategy.records],
-        "uploads": np.stack([r.uploaded_visits for r in strategy.records]),
-        "visits": total,
-        "final_metrics": metrics.summary(total, scenario.layout),
-        "final_drift_estimate": final_drift,
-        "wall_time": time.perf_counter() - t_start,
-    }
-
-
-def _plain_info(info: dict) -> dict:
-    """Planner diagnostics without the (long) trace."""
-    return {k: v for k, v in (info or {}).items() if k != "trace"}
+    return closed_loop_record(strategy, sorties, seed=seed, shard_count=shard_count, robots=n, true_wind=wind,
+                              wall_time=time.perf_counter() - t_start)

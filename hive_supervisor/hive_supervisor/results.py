@@ -15,6 +15,8 @@ import numpy as np
 
 from bee_agent.params import dump_params_file
 
+from . import metrics
+
 
 def plain(obj):
     """JSON-ready copy: arrays to lists, SortieParams to mappings, numpy scalars to floats."""
@@ -117,3 +119,62 @@ def figures(scenario, result, macro, micro, closed, traces, strat, out):
         maps.append(closed["visits"]); titles.append("all sorties: micro (recorded)")
     plot_visit_maps(lay, maps, titles, os.path.join(out, "visits.png"), columns=2,
                     suptitle=f"{scenario.name}: flower visits per sortie, macro vs micro")
+
+
+# ------------------------------------------------------------------------------------
+# the closed-loop run record, the same whether the uploads came in process or over ROS 2
+# ------------------------------------------------------------------------------------
+def plan_info(info: dict) -> dict:
+    """Planner diagnostics without the (long) trace."""
+    return {k: v for k, v in (info or {}).items() if k != "trace"}
+
+
+def sortie_entry(strategy, j: int, *, plan_wall_time: float, micro_wall_time: float) -> dict:
+    """What the hive knows of flown sortie ``j`` (1-based) once its upload is recorded."""
+    rec = strategy.records[j - 1]
+    layout = strategy.layout
+    visits = np.asarray(rec.uploaded_visits)
+    after = np.sum([r.uploaded_visits for r in strategy.records[:j]], axis=0)
+    predicted = None if rec.predicted_visits is None else np.asarray(rec.predicted_visits)
+    entry = {
+        "sortie": j,
+        "params": rec.params.to_mapping(),
+        "drift_estimate": None if rec.drift_estimate is None else [float(x) for x in rec.drift_estimate],
+        "predicted_visits": predicted,
+        "uploaded_visits": visits,
+        "uploaded_total": float(np.sum(visits)),
+        "predicted_total": None if predicted is None else float(np.sum(predicted)),
+        "metrics_after": metrics.summary(after, layout),
+        "plan": plan_info(rec.extra),
+        "plan_wall_time": plan_wall_time,
+        "micro_wall_time": micro_wall_time,
+    }
+    if predicted is not None:
+        entry["predicted_metrics_after"] = metrics.all_metrics(after - visits + predicted,
+                                                               layout.target_visits_per_cell)
+    return entry
+
+
+def closed_loop_record(strategy, sorties, *, seed, shard_count, robots, true_wind, wall_time) -> dict:
+    """The whole run: per-sortie entries, uploads, final metrics and the final drift estimate."""
+    final_drift = None
+    est = strategy.drift_estimator
+    if est is not None and strategy.records:
+        final_drift = [float(x) for x in est.estimate([r.params for r in strategy.records],
+                                                      [r.uploaded_visits for r in strategy.records])]
+    total = strategy.recorded_visits
+    return {
+        "mode": strategy.mode,
+        "horizon": strategy.horizon,
+        "seed": int(seed),
+        "shard_count": int(shard_count),
+        "robots": int(robots),
+        "true_wind": None if true_wind is None else [float(true_wind[0]), float(true_wind[1])],
+        "sorties": sorties,
+        "params": [r.params for r in strategy.records],
+        "uploads": np.stack([r.uploaded_visits for r in strategy.records]),
+        "visits": total,
+        "final_metrics": metrics.summary(total, strategy.layout),
+        "final_drift_estimate": final_drift,
+        "wall_time": wall_time,
+    }

@@ -47,6 +47,6 @@ def plot_visit_maps(layout, maps, titles, path, *, vmax=None, columns=None, supt
         fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="flower visits (saturated)")
     if suptitle:
         fig.suptitle(suptitle, fontsize=9)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path

@@ -10,11 +10,14 @@ Environment (applied at import time, before any test imports rclpy):
 Fixtures:
 - ``ros_domain_id``: a ROS domain id in 40..99 unique within this process (pid + counter).
 - ``ros_context``: an initialised ``rclpy.Context`` on that domain, shut down afterwards.
+
+Helpers (``from conftest import ...``): :func:`allocate_domain_id`, :func:`spin_until`.
 """
 import itertools
 import os
 import sys
 import tempfile
+import time
 
 import pytest
 
@@ -38,6 +41,17 @@ def allocate_domain_id():
     (cycling after 60 calls); the start is offset by the pid so that two pytest processes
     running at once are unlikely to share a domain."""
     return DOMAIN_MIN + next(_counter) % _span
+
+
+def spin_until(executor, predicate, timeout):
+    """Spin ``executor`` until ``predicate()`` is true or ``timeout`` seconds pass;
+    return the predicate's final value."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=0.02)
+    return predicate()
 
 
 @pytest.fixture

@@ -10,7 +10,9 @@ import time
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+from conftest import spin_until
+
+import rclpy  # noqa: E402  (a missing rclpy is a failure, never a skip)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
                        ReliabilityPolicy)
@@ -37,15 +39,6 @@ def upload(shard=1):
                             shard_count=2, robots_flown=500, nx=NX, ny=NY,
                             visits_per_cell=visits(shard), simulated_time=1800.0,
                             wall_time=0.5)
-
-
-def spin_until(executor, cond, timeout):
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        executor.spin_once(timeout_sec=0.05)
-    return True
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 import bee_interfaces.msg as bmsg  # noqa: E402
@@ -152,7 +151,8 @@ def test_visit_upload_layout_and_types():
 
 
 def test_numpy_buffers_fill_sequences():
-    np = pytest.importorskip("numpy")
+    import numpy as np
+
     visits = np.arange(NX * NY, dtype=np.float64) * 0.5
     msg = bmsg.VisitUpload(nx=NX, ny=NY, visits_per_cell=array.array("d", visits.tobytes()))
     back = deserialize_message(serialize_message(msg), bmsg.VisitUpload)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-catkin_pkg_package = pytest.importorskip("catkin_pkg.package")
+import catkin_pkg.package as catkin_pkg_package  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PY_PACKAGES = ["field_world", "bee_agent", "swarm_sim", "hive_supervisor"]
@@ -205,8 +205,8 @@ def test_installed_in_venv(pkg):
     """scripts/setup_env.sh installed the package editable, with its entry points, ament
     index marker and package.xml in the venv prefix."""
     prefix = Path(sys.prefix)
-    if not (prefix / "share" / "ament_index").is_dir():
-        pytest.skip("not running from the project venv")
+    assert (prefix / "share" / "ament_index").is_dir(), \
+        f"{prefix}/share/ament_index missing: run the tests with the project venv (make test)"
     from importlib.metadata import entry_points
 
     scripts = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
@@ -237,8 +237,8 @@ def test_yaml_data_ship_with_package(pkg, tmp_path):
 
 
 def test_ament_index_finds_bee_interfaces():
-    if not (Path(sys.prefix) / "share" / "bee_interfaces").is_dir():
-        pytest.skip("not running from the project venv")
+    assert (Path(sys.prefix) / "share" / "bee_interfaces").is_dir(), \
+        "bee_interfaces not installed in this interpreter's prefix: run the tests with the project venv"
     from ament_index_python.packages import get_package_share_directory
 
     assert os.path.samefile(get_package_share_directory("bee_interfaces"),

@@ -9,20 +9,13 @@ import time
 import numpy as np
 import pytest
 
+from conftest import spin_until
+
 pytestmark = pytest.mark.ros
 
 SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
 SEED = 11
 BUDGET = 60
-
-
-def spin_until(executor, predicate, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.02)
-    return predicate()
 
 
 def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", **hive_params):

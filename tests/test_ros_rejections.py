@@ -3,27 +3,17 @@ swarm shard) is rejected with a warning naming the field and changes no state; a
 duplicate upload is idempotent; a duplicate or stale broadcast is ignored."""
 
 import os
-import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from conftest import allocate_domain_id
+from conftest import allocate_domain_id, spin_until
 
 pytestmark = pytest.mark.ros
 
 SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
 NX, NY, M = 15, 10, 150
-
-
-def spin_until(executor, predicate, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.02)
-    return predicate()
 
 
 def spin_for(executor, seconds):

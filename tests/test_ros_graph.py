@@ -63,7 +63,7 @@ def test_closed_loop_over_dds_equals_in_process(ros_context, tmp_path):
     hive = nodes["hive"]
     status = []
     from bee_interfaces.msg import HiveStatus
-    from hive_supervisor.node import STATUS_QOS, STATUS_TOPIC
+    from field_world.topics import STATUS_QOS, STATUS_TOPIC
     watcher = __import__("rclpy").create_node("status_watcher", context=ros_context)
     watcher.create_subscription(HiveStatus, STATUS_TOPIC, status.append, STATUS_QOS)
     ex.add_node(watcher)
@@ -126,7 +126,7 @@ def test_field_world_serves_layout_and_latched_topics(ros_context, tmp_path):
     from bee_interfaces.srv import GetFieldLayout
     from nav_msgs.msg import OccupancyGrid
 
-    from field_world.node import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC, OCCUPANCY_TOPIC
+    from field_world.topics import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC, OCCUPANCY_TOPIC
     from field_world.ros_convert import layout_from_msg, occupancy_values
     from field_world.scenario import load_scenario
 
@@ -163,7 +163,7 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
 
     from bee_agent.params import SortieParams
     from bee_agent.broadcast import Broadcast
-    from swarm_sim.node import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+    from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
     from hive_supervisor.ros_convert import broadcast_to_msg
 
     ex, nodes = make_graph(ros_context, tmp_path, shards=1, hive=False, swarm_backend="numpy")

@@ -29,7 +29,8 @@ class HiveGraph:
         from rclpy.parameter import Parameter
 
         from field_world.node import FieldWorldNode
-        from hive_supervisor.node import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC, HiveSupervisorNode
+        from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+        from hive_supervisor.node import HiveSupervisorNode
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=allocate_domain_id())
@@ -177,7 +178,8 @@ class SwarmGraph:
         from rclpy.parameter import Parameter
 
         from field_world.node import FieldWorldNode
-        from swarm_sim.node import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC, SwarmSimNode
+        from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+        from swarm_sim.node import SwarmSimNode
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=allocate_domain_id())

@@ -25,18 +25,10 @@ import sys
 import rclpy
 import rclpy.executors
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .ros_convert import declare_parameters, exit_watchdog, layout_to_msg, occupancy_grid_msg
 from .scenario import ScenarioError, load_scenario
-
-LAYOUT_TOPIC = "field/layout"
-OCCUPANCY_TOPIC = "field/occupancy"
-LAYOUT_SERVICE = "field/get_layout"
-
-#: Latched: reliable, transient-local, keep the last (only) sample.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from .topics import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC, OCCUPANCY_TOPIC
 
 
 class FieldWorldNode(Node):

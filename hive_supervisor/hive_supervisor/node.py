@@ -56,26 +56,15 @@ import numpy as np
 import rclpy
 import rclpy.executors
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from bee_agent.broadcast import Broadcast
 from field_world.ros_convert import declare_parameters, exit_watchdog, layout_from_msg
 from field_world.scenario import load_scenario
-from bee_agent.broadcast import Broadcast
+from field_world.topics import (BROADCAST_QOS, LAYOUT_SERVICE, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS,
+                                UPLOAD_TOPIC)
 
 from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
 from .uploads import DUPLICATE, UploadCollector, UploadRejected
-
-SORTIE_TOPIC = "hive/sortie"
-UPLOAD_TOPIC = "swarm/upload"
-STATUS_TOPIC = "hive/status"
-LAYOUT_SERVICE = "field/get_layout"
-
-BROADCAST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-UPLOAD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: Planner budget (macro evaluations per plan call) the node uses when ``budget`` is 0:
 #: sized so that the built-in wind scenario's 5 closed-loop sorties finish well within

@@ -46,24 +46,13 @@ import time
 import rclpy
 import rclpy.executors
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-from field_world.ros_convert import declare_parameters, exit_watchdog, layout_from_msg
 
 from bee_agent.broadcast import FLY, BroadcastRejected, BroadcastTracker
+from field_world.ros_convert import declare_parameters, exit_watchdog, layout_from_msg
+from field_world.topics import BROADCAST_QOS, LAYOUT_SERVICE, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+
 from .micro import BACKENDS, BOUNDARIES, MicroModel, shard_share
 from .ros_convert import broadcast_from_msg, upload_msg
-
-SORTIE_TOPIC = "hive/sortie"
-UPLOAD_TOPIC = "swarm/upload"
-LAYOUT_SERVICE = "field/get_layout"
-
-#: Broadcasts: latched, so a late-joining shard gets the current sortie.
-BROADCAST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Uploads: never dropped (keep-all), and kept for a reader that matches late.
-UPLOAD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 DEFAULTS = {
     "shard_index": 0,

@@ -1,0 +1,25 @@
+"""The ROS 2 graph's names and QoS, defined once for every node (the contract between them).
+
+Everything is reliable (see docs/ROS.md for the reasons):
+
+* ``LATCHED_QOS`` -- keep-last 1, transient-local: the field layout, its occupancy grid, the
+  sortie broadcast (a late shard still gets the current sortie) and the hive's status;
+* ``UPLOAD_QOS`` -- keep-all, transient-local: uploads are never dropped, and an upload
+  published before the hive's reader matched still arrives.
+"""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+LAYOUT_SERVICE = "field/get_layout"
+LAYOUT_TOPIC = "field/layout"
+OCCUPANCY_TOPIC = "field/occupancy"
+SORTIE_TOPIC = "hive/sortie"
+UPLOAD_TOPIC = "swarm/upload"
+STATUS_TOPIC = "hive/status"
+
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+UPLOAD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+BROADCAST_QOS = LATCHED_QOS
+STATUS_QOS = LATCHED_QOS

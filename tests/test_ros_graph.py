@@ -177,8 +177,8 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
     try:
         assert spin_until(ex, lambda: swarm.layout is not None, 10)
         p = SortieParams(5.0, 3.0, [0.5] * 3, -10.0, 20.0, 2)
-        b = Broadcast.from_params(p, experiment_id="busy", sortie_index=1, sortie_count=1, robot_count=4000,
-                                  shard_count=1, sortie_duration=40.0, time_step=0.05, k_fly=0.2, seed=1)
+        b = Broadcast.from_params(p, experiment_id="busy", sortie_index=1, sortie_count=1, robot_count=6000,
+                                  shard_count=1, sortie_duration=150.0, time_step=0.05, k_fly=0.2, seed=1)
         pub.publish(broadcast_to_msg(b))
         assert spin_until(ex, lambda: swarm.busy, 10)
         t_busy = time.monotonic()
@@ -186,7 +186,7 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
         assert spin_until(ex, lambda: uploads, 60)
         busy_for = time.monotonic() - t_busy
         during = len(ticks) - n0
-        assert busy_for > 0.3, "the sortie was too short to tell"
+        assert busy_for > 0.3, f"the sortie was too short to tell ({busy_for:.2f} s)"
         assert during >= 5, f"only {during} timer callbacks in {busy_for:.2f} s of sortie"
     finally:
         ex.remove_node(probe)

@@ -4,6 +4,7 @@
 * :mod:`bee_agent.broadcast` -- a whole sortie broadcast as a robot receives it, and its validation.
 * :mod:`bee_agent.velocity` -- the velocity field of eq. (1), plus an optional wind.
 * :mod:`bee_agent.controller` -- hover/fly decisions and per-cell visit recording.
+* :mod:`bee_agent.checks` -- finite-number checks of the models' settings (k_fly, dt, wind).
 
 A library: no ROS node of its own. Both the micro model (``swarm_sim``) and the
 macro model (``hive_supervisor``) use the one velocity field defined here.

@@ -69,6 +69,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import expm_multiply
 
+from bee_agent.checks import finite_number, finite_vector2
 from bee_agent.params import SortieParams
 from bee_agent.velocity import velocity_field
 
@@ -172,15 +173,13 @@ class MacroModel:
             raise ValueError(f"integrator {integrator!r}: expected one of {', '.join(INTEGRATORS)}")
         if backend not in BACKENDS:
             raise ValueError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
-        if dt <= 0 or sortie_duration <= 0:
-            raise ValueError("dt and sortie_duration must be > 0")
         self.layout = layout
-        self.k_fly = float(k_fly)
-        self.sortie_duration = float(sortie_duration)
-        self.dt = float(dt)
+        self.k_fly = finite_number(k_fly, "k_fly", nonneg=True)
+        self.sortie_duration = finite_number(sortie_duration, "sortie_duration", positive=True)
+        self.dt = finite_number(dt, "dt", positive=True)
         self.scheme = scheme
         self.integrator = integrator
-        self.drift = (float(drift[0]), float(drift[1]))
+        self.drift = finite_vector2(drift, "drift")
         self.boundary_loss = bool(boundary_loss)
         if backend == "auto":
             backend = "numba" if numba_available() else "numpy"

@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bee_agent.checks import finite_number, finite_vector2
 from bee_agent.controller import (FLYING, HOVERING, LOST, STATE_DTYPE, controller_step,
                                   hover_probability_per_cell, rebuild_lists, record_visits,
                                   resume_probability)
@@ -190,15 +191,12 @@ class MicroModel:
         if backend == "numba" and not _kernels.HAVE_TABLES:
             raise ValueError("backend 'numba': numba's copy of numpy's ziggurat tables was not found")
         self.layout = layout
-        self.k_fly = float(k_fly)
-        self.dt = float(dt)
-        self.sortie_duration = float(sortie_duration)
-        if self.dt <= 0 or self.sortie_duration <= 0:
-            raise ValueError("dt and sortie_duration must be > 0")
+        self.k_fly = finite_number(k_fly, "k_fly", nonneg=True)
+        self.dt = finite_number(dt, "dt", positive=True)
+        self.sortie_duration = finite_number(sortie_duration, "sortie_duration", positive=True)
         self.steps = int(round(self.sortie_duration / self.dt))
         self.p_resume = resume_probability(self.k_fly, self.dt)
-        w = (0.0, 0.0) if wind is None else wind
-        self.wind = (float(w[0]), float(w[1]))
+        self.wind = finite_vector2((0.0, 0.0) if wind is None else wind, "wind")
         self.boundary = boundary
         self.backend = backend
 
@@ -344,6 +342,8 @@ class MicroModel:
 
     def run_many(self, params, n_robots, runs, *, seed, sortie_index=1) -> np.ndarray:
         """``runs`` independent sorties (``run_index = 0 .. runs-1``), shape (runs, M)."""
+        if int(runs) < 1:
+            raise ValueError(f"runs: must be >= 1, got {runs!r}")
         out = np.empty((int(runs), self.num_cells))
         for r in range(int(runs)):
             out[r] = self.run_sortie(params, n_robots, seed=seed, sortie_index=sortie_index, run_index=r)

@@ -30,6 +30,12 @@ def add_model_options(parser):
                              "or eq. (17) read literally (paper-eq17)")
 
 
+def check_runs(runs: int) -> None:
+    """``--runs`` must be at least 1 (a mean of no runs is not a result)."""
+    if runs < 1:
+        raise ValueError(f"--runs: must be >= 1, got {runs}")
+
+
 def builtin_params() -> list:
     folder = resources.files("hive_supervisor") / "data" / "params"
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))

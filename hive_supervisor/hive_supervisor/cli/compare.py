@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..evaluation import evaluate_macro, evaluate_micro
-from .common import add_model_options, add_scenario_option, load_checked, write_json
+from .common import add_model_options, add_scenario_option, check_runs, load_checked, write_json
 
 
 def add_parser(sub):
@@ -44,6 +44,7 @@ def compare(scenario, params, *, runs, seed, scheme, accounting):
 
 
 def run(args) -> int:
+    check_runs(args.runs)
     scenario, params = load_checked(args.scenario, args.params, robots=args.robots)
     macro, micro, rows = compare(scenario, params, runs=args.runs, seed=args.seed, scheme=args.scheme,
                                  accounting=args.accounting)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from bee_agent.checks import finite_vector2
+
 from ..evaluation import evaluate_macro, evaluate_micro, jsonable
-from .common import add_model_options, add_scenario_option, load_checked, write_json
+from .common import add_model_options, add_scenario_option, check_runs, load_checked, write_json
 
 
 def add_parser(sub):
@@ -47,8 +49,9 @@ def print_result(res, scenario) -> None:
 
 
 def run(args) -> int:
-    if args.runs < 1:
-        raise ValueError("--runs: must be >= 1")
+    check_runs(args.runs)
+    if args.wind is not None:
+        args.wind = finite_vector2(args.wind, "--wind")
     micro_wind = "scenario" if args.wind is None else tuple(args.wind)
     scenario, params = load_checked(args.scenario, args.params, robots=args.robots)
     if args.model == "macro":

@@ -211,6 +211,8 @@ def run(args) -> int:
         raise ValueError("--shards must be >= 1")
     if args.budget is not None and args.budget < 1:
         raise ValueError("--budget must be >= 1")
+    if args.validation_runs < 0:
+        raise ValueError("--validation-runs must be >= 0 (0: no micro validation)")
     if not -0.5 < args.target_margin < 2.0:
         raise ValueError("--target-margin must lie in (-0.5, 2)")
     res = optimize_scenario(scenario, strategy=mode, optimizer=args.optimizer, budget=args.budget, seed=args.seed,

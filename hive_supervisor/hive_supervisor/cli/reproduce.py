@@ -118,6 +118,8 @@ def run(args) -> int:
 
     quick = bool(args.quick)
     runs = args.validation_runs if args.validation_runs is not None else (5 if quick else 30)
+    if runs < 1:
+        raise ValueError(f"--validation-runs must be >= 1, got {runs}")
     seed = int(args.seed)
     out = args.out
     os.makedirs(out, exist_ok=True)
@@ -237,7 +239,7 @@ def render_report(res, uni, non, wind) -> str:
     w("## V-A Uniform pollination (N = 1500, 3 sorties, open loop, f2)\n\n")
     w("| parameters | accounting | macro f1 | macro f2 | micro f1 (mean ± sd) | micro f2 (mean ± sd) | "
       "evaluations | wall (s) |\n|---|---|---|---|---|---|---|---|\n")
-    w(f"| paper's report | (paper) | - | **0.958** | - | - | - | - |\n")
+    w("| paper's report | (paper) | - | **0.958** | - | - | - | - |\n")
     for acc in ("cumulative", "paper-eq17"):
         mm = t[f"macro_{acc}"]
         mi = t[f"micro_{acc}"]["per_run"]
@@ -275,7 +277,7 @@ def render_report(res, uni, non, wind) -> str:
     mv = a.get("micro_validation")
     if mv is not None:
         cm = mv.get("cultivar_mean_visits", {})
-        w(f"\nOur micro cultivar means (no margin; visits per flower cell, mean map): "
+        w("\nOur micro cultivar means (no margin; visits per flower cell, mean map): "
           + ", ".join(f"cultivar {k}: {v:.1f}" for k, v in cm.items()) + "\n")
     w("\nOur parameters (no margin):\n\n")
     w(_params_table(a["params"], False))

@@ -117,6 +117,18 @@ def test_run_many_rows_are_runs(uniform):
     assert not np.array_equal(out[0], out[1])
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_run_many_on_threads_equals_serial(uniform, backend):
+    m = MicroModel.from_scenario(uniform, backend=backend)
+    serial = m.run_many(TABLE2[1], 400, 5, seed=9, sortie_index=2, threads=1)
+    assert np.array_equal(m.run_many(TABLE2[1], 400, 5, seed=9, sortie_index=2, threads=2), serial)
+    assert np.array_equal(m.run_many(TABLE2[1], 400, 5, seed=9, sortie_index=2, threads=8), serial)
+    for bad in ({"runs": 0}, {"threads": 0}):
+        kw = {"runs": 5, "threads": 1, **bad}
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            m.run_many(TABLE2[1], 400, kw["runs"], seed=9, threads=kw["threads"])
+
+
 def test_result_bookkeeping(uniform):
     m = MicroModel.from_scenario(uniform)
     r = m.simulate(TABLE2[0], 200, seed=1, return_positions=True)

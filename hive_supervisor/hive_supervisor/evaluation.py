@@ -16,6 +16,7 @@ Conventions of the returned dictionaries:
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -52,12 +53,14 @@ def evaluate_macro(scenario, params, *, scheme="paper", integrator="euler", acco
 
 
 def evaluate_micro(scenario, params, *, runs=30, seed=0, accounting="cumulative", robots=None, wind="scenario",
-                   boundary="unbounded", backend="auto") -> dict:
+                   boundary="unbounded", backend="auto", threads=None) -> dict:
     """Mean over ``runs`` independent micro-model runs of each sortie, and the metrics.
 
     ``wind="scenario"`` uses the scenario's wind (none if it has none); otherwise a
     pair ``(w_x, w_y)`` or None. Run ``r`` of sortie ``j`` uses the random stream
-    ``(seed, j, r, shard 0)``.
+    ``(seed, j, r, shard 0)``. The runs are flown on ``threads`` threads (default: the
+    number of CPU cores; see :meth:`swarm_sim.micro.MicroModel.run_many`), which does
+    not change the result.
     """
     from swarm_sim.micro import MicroModel
 
@@ -68,7 +71,8 @@ def evaluate_micro(scenario, params, *, runs=30, seed=0, accounting="cumulative"
     model = MicroModel(scenario.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt,
                        wind=w, boundary=boundary, backend=backend)
     t0 = time.perf_counter()
-    per_run = np.stack([model.run_many(p, n, runs, seed=seed, sortie_index=j)
+    threads = (os.cpu_count() or 1) if threads is None else int(threads)
+    per_run = np.stack([model.run_many(p, n, runs, seed=seed, sortie_index=j, threads=threads)
                         for j, p in enumerate(params, start=1)], axis=1)      # (runs, beta, M)
     out = score_micro_runs(scenario.layout, per_run, accounting)
     out.update(model="micro", runs=runs, seed=seed, robots=n, wind=list(w), boundary=boundary,

@@ -340,11 +340,30 @@ class MicroModel:
                                      run_index=run_index, shard_index=k, shard_count=shard_count)
         return total
 
-    def run_many(self, params, n_robots, runs, *, seed, sortie_index=1) -> np.ndarray:
-        """``runs`` independent sorties (``run_index = 0 .. runs-1``), shape (runs, M)."""
-        if int(runs) < 1:
-            raise ValueError(f"runs: must be >= 1, got {runs!r}")
-        out = np.empty((int(runs), self.num_cells))
-        for r in range(int(runs)):
+    def run_many(self, params, n_robots, runs, *, seed, sortie_index=1, threads=1) -> np.ndarray:
+        """``runs`` independent sorties (``run_index = 0 .. runs-1``), shape (runs, M).
+
+        ``threads > 1`` flies the runs on that many threads with the numba backend (its
+        kernel releases the GIL; the numpy backend ignores it). Each run draws from its
+        own stream ``(seed, sortie_index, run)``, so the result does not depend on
+        ``threads``.
+        """
+        runs, threads = int(runs), int(threads)
+        if runs < 1:
+            raise ValueError(f"runs: must be >= 1, got {runs}")
+        if threads < 1:
+            raise ValueError(f"threads: must be >= 1, got {threads}")
+        out = np.empty((runs, self.num_cells))
+
+        def fly(r):
             out[r] = self.run_sortie(params, n_robots, seed=seed, sortie_index=sortie_index, run_index=r)
+
+        threads = min(threads, runs) if self.backend == "numba" else 1
+        if threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                list(pool.map(fly, range(runs)))
+        else:
+            for r in range(runs):
+                fly(r)
         return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 import numpy as np
 import pytest
@@ -286,3 +287,8 @@ def test_bad_options_rejected(uniform):
         model(uniform, integrator="rk4")
     with pytest.raises(ValueError):
         model(uniform, backend="cuda")
+    nan = float("nan")
+    for kw, named in [({"drift": (nan, 0.0)}, "drift[0]"), ({"drift": (0.0, float("-inf"))}, "drift[1]"),
+                      ({"dt": nan}, "dt"), ({"sortie_duration": -1.0}, "sortie_duration"), ({"k_fly": nan}, "k_fly")]:
+        with pytest.raises(ValueError, match=re.escape(named)):
+            model(uniform, **kw)

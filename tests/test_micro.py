@@ -6,6 +6,7 @@ as a number of standard errors computed from the model's own law.
 
 import math
 import os
+import re
 
 import numpy as np
 import pytest
@@ -162,6 +163,12 @@ def test_bad_arguments(uniform):
         MicroModel.from_scenario(uniform, boundary="reflecting")
     with pytest.raises(ValueError):
         MicroModel.from_scenario(uniform, backend="cuda")
+    nan = float("nan")
+    for kw, named in [({"wind": (nan, 0.0)}, "wind[0]"), ({"wind": (0.0, float("inf"))}, "wind[1]"),
+                      ({"wind": (1.0,)}, "wind"), ({"dt": nan}, "dt"), ({"dt": 0.0}, "dt"),
+                      ({"sortie_duration": nan}, "sortie_duration"), ({"k_fly": nan}, "k_fly")]:
+        with pytest.raises(ValueError, match=re.escape(named)):
+            MicroModel.from_scenario(uniform, **kw)
 
 
 # ---------------------------------------------------------------------------------------

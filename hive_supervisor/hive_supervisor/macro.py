@@ -195,9 +195,11 @@ class MacroModel:
     # ------------------------------------------------------------------ geometry
     @classmethod
     def from_scenario(cls, scenario, **kwargs) -> "MacroModel":
-        """A model of ``scenario.layout`` with the scenario's swarm settings."""
+        """A model of ``scenario.layout`` with the scenario's k_fly, t_s and dt (overridable)."""
         sw = scenario.swarm
-        return cls(scenario.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt, **kwargs)
+        args = dict(k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt)
+        args.update(kwargs)
+        return cls(scenario.layout, **args)
 
     def _build_grid(self):
         lay, r = self.layout, self.refine

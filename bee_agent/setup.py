@@ -24,9 +24,6 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'tests']),
-    package_data={
-        package_name: ['scenarios/*.yaml', 'data/*.yaml', 'data/**/*.yaml'],
-    },
     data_files=data_files,
     install_requires=['setuptools'],
     zip_safe=False,

@@ -8,9 +8,8 @@
   <license>MIT</license>
 
   <depend>rclpy</depend>
-  <depend>std_msgs</depend>
   <depend>nav_msgs</depend>
-  <depend>geometry_msgs</depend>
+  <depend>rcl_interfaces</depend>
   <depend>bee_interfaces</depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

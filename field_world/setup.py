@@ -25,7 +25,7 @@ setup(
     version='0.1.0',
     packages=find_packages(exclude=['test', 'tests']),
     package_data={
-        package_name: ['scenarios/*.yaml', 'data/*.yaml', 'data/**/*.yaml'],
+        package_name: ['scenarios/*.yaml'],
     },
     data_files=data_files,
     install_requires=['setuptools'],

@@ -3,19 +3,17 @@
 <package format="3">
   <name>hive_supervisor</name>
   <version>0.1.0</version>
-  <description>The hive: macroscopic model (eqs. 3-14), metrics f1-f3, Metropolis optimisation and open / closed-loop strategies; hive_supervisor_node broadcasts sortie parameters and collects uploads; the offline pollinate CLI.</description>
+  <description>The hive: macroscopic model (eqs. 3-14), metrics f1-f3, optimisers (the paper's Metropolis, adjoint search), open / closed-loop strategies and the experiment engine; hive_supervisor_node is its ROS 2 transport (broadcasts sortie parameters, collects uploads).</description>
   <maintainer email="dev@example.com">Swarm pollination project</maintainer>
   <license>MIT</license>
 
   <exec_depend>bee_agent</exec_depend>
   <exec_depend>field_world</exec_depend>
-  <exec_depend>swarm_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <depend>rclpy</depend>
   <depend>bee_interfaces</depend>
-  <depend>std_msgs</depend>
 
   <test_depend>python3-pytest</test_depend>
 

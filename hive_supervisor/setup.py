@@ -25,19 +25,18 @@ setup(
     version='0.1.0',
     packages=find_packages(exclude=['test', 'tests']),
     package_data={
-        package_name: ['scenarios/*.yaml', 'data/*.yaml', 'data/**/*.yaml'],
+        package_name: ['data/params/*.yaml'],
     },
     data_files=data_files,
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='Swarm pollination project',
     maintainer_email='dev@example.com',
-    description='Hive of the robotic-bee swarm: macro model, metrics, optimisation, strategies, node and pollinate CLI',
+    description='Hive of the robotic-bee swarm: macro model, metrics, optimisers, strategies, the experiment engine and hive_supervisor_node',
     license='MIT',
     entry_points={
         'console_scripts': [
             'hive_supervisor_node = hive_supervisor.node:main',
-            'pollinate = hive_supervisor.cli:main',
         ],
     },
 )

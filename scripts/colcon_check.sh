@@ -37,12 +37,12 @@ check bee_interfaces/share/bee_interfaces/msg/VisitUpload.msg
 check bee_interfaces/share/bee_interfaces/srv/GetFieldLayout.srv
 check bee_interfaces/lib/python3.11/site-packages/bee_interfaces/msg/_visit_upload.py
 check bee_interfaces/lib/libbee_interfaces__rosidl_typesupport_fastrtps_c.so
-for p in field_world bee_agent swarm_sim hive_supervisor; do
+for p in field_world bee_agent swarm_sim hive_supervisor pollinate; do
     check "$p/share/ament_index/resource_index/packages/$p"
     check "$p/share/$p/package.xml"
 done
 for exe in field_world/field_world_node swarm_sim/swarm_sim_node \
-           hive_supervisor/hive_supervisor_node hive_supervisor/pollinate; do
+           hive_supervisor/hive_supervisor_node pollinate/pollinate; do
     check "${exe%%/*}/lib/$exe"          # where `ros2 run PKG EXE` looks
 done
 check field_world/lib/python3.11/site-packages/field_world/scenarios/uniform.yaml
@@ -62,9 +62,9 @@ if ! (
     "$VENV/bin/python" - "$I" <<'PY'
 import sys
 import bee_interfaces.msg as m
-import field_world, bee_agent, swarm_sim, hive_supervisor
+import field_world, bee_agent, swarm_sim, hive_supervisor, pollinate
 from rclpy.serialization import serialize_message, deserialize_message
-for mod in (m, field_world, bee_agent, swarm_sim, hive_supervisor):
+for mod in (m, field_world, bee_agent, swarm_sim, hive_supervisor, pollinate):
     assert mod.__file__.startswith(sys.argv[1]), mod.__file__
 u = m.VisitUpload(nx=35, ny=25, visits_per_cell=[1.5] * 875)
 assert deserialize_message(serialize_message(u), m.VisitUpload) == u
@@ -72,8 +72,8 @@ from ament_index_python.packages import get_package_share_directory
 assert get_package_share_directory("field_world").startswith(sys.argv[1])
 print("[colcon-check]   ok packages import from the colcon install (source install/setup.bash)")
 PY
-    "$I/hive_supervisor/lib/hive_supervisor/pollinate" --help > /dev/null
-    echo "[colcon-check]   ok install/hive_supervisor/lib/hive_supervisor/pollinate --help (ros2 run layout)"
+    "$I/pollinate/lib/pollinate/pollinate" --help > /dev/null
+    echo "[colcon-check]   ok install/pollinate/lib/pollinate/pollinate --help (ros2 run layout)"
 ); then fail=1; fi
 [[ $fail == 0 ]] || { echo "[colcon-check] FAILED" >&2; exit 1; }
 echo "[colcon-check] OK"

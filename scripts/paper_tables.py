@@ -16,10 +16,13 @@ import platform
 import sys
 import time
 
-from hive_supervisor.cli.common import load_checked
-from hive_supervisor.evaluation import evaluate_macro, evaluate_micro, score_micro_runs
+import os
+
+from hive_supervisor.evaluation import evaluate_macro
 from hive_supervisor.macro import SCHEMES
 from hive_supervisor.metrics import ACCOUNTINGS
+from pollinate.cli.common import load_checked
+from pollinate.evaluation import micro_runs, score_micro_runs
 
 CASES = (
     ("II", "uniform", "paper-table-2", "f2 = 0.958 (macro)"),
@@ -40,19 +43,19 @@ def main(argv=None) -> int:
     for table, scen, params_name, reported in CASES:
         scenario, params = load_checked(scen, params_name)
         rows = []
-        micro = evaluate_micro(scenario, params, runs=args.runs, seed=args.seed)
+        per_run = micro_runs(scenario, params, runs=args.runs, seed=args.seed)
         for acc in ACCOUNTINGS:
             for scheme in SCHEMES:
                 rows.append(("macro", scheme, acc, evaluate_macro(scenario, params, scheme=scheme, accounting=acc)))
             rows.append((f"micro ({args.runs} runs)", "-", acc,
-                         score_micro_runs(scenario.layout, micro["_per_run_visits"], acc)))
+                         score_micro_runs(scenario.layout, per_run, acc)))
         for model, scheme, acc, r in rows:
             means = " / ".join(f"{v:.1f}" for v in r["cultivar_mean_visits"].values())
             lines.append(f"| {table} | {scen} | {model} | {scheme} | {acc} | {r['f1']:.3f} | {r['f2']:.3f} | "
                          f"{r['f3']:.0f} | {means} | {reported} |")
     text = "\n".join(lines)
     footer = (f"\nMeasured {time.strftime('%Y-%m-%d')} on {platform.machine()} ({platform.processor() or 'cpu'}), "
-              f"2 cores, in {time.time() - t0:.0f} s; micro seed {args.seed}.")
+              f"{os.cpu_count()} cores, in {time.time() - t0:.0f} s; micro seed {args.seed}.")
     print(text + footer)
     if args.out:
         with open(args.out, "w", encoding="utf-8") as fh:

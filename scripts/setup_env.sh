@@ -17,7 +17,7 @@ REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${VENV:-$REPO/.venv}"
 PYTHON="${PYTHON:-python3.11}"
 STAMPS="$VENV/.setup-stamps"
-PACKAGES=(field_world bee_agent swarm_sim hive_supervisor)
+PACKAGES=(field_world bee_agent swarm_sim hive_supervisor pollinate)
 
 # The ROS wheels' bootstrap .pth re-executes python once with LD_LIBRARY_PATH and sets this
 # guard; inherited from another interpreter it would stop the venv's python from doing so.

@@ -25,24 +25,19 @@ no state.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from bee_agent.params import ParamsError, SortieParams
+from .checks import InvalidValue, finite_array, finite_number
+from .params import ParamsError, SortieParams
 
 FLY = "fly"
 IGNORE = "ignore"
 
 
-class MessageRejected(ValueError):
+class MessageRejected(InvalidValue):
     """An inbound message refused as a whole; ``field`` is the message field at fault."""
-
-    def __init__(self, field_name: str, reason: str):
-        super().__init__(f"{field_name}: {reason}")
-        self.field = field_name
-        self.reason = reason
 
 
 class BroadcastRejected(MessageRejected):
@@ -96,14 +91,7 @@ class Broadcast:
 
 
 def _finite(value, name, *, nonneg=False, positive=False):
-    x = float(value)
-    if not math.isfinite(x):
-        raise BroadcastRejected(name, f"must be finite, got {x}")
-    if nonneg and x < 0:
-        raise BroadcastRejected(name, f"must be >= 0, got {x}")
-    if positive and x <= 0:
-        raise BroadcastRejected(name, f"must be > 0, got {x}")
-    return x
+    return finite_number(value, name, nonneg=nonneg, positive=positive, error=BroadcastRejected)
 
 
 def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, shard_count: int | None = None,
@@ -130,7 +118,8 @@ def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, 
         raise BroadcastRejected("shard_count", f"broadcast says {b.shard_count} shards, this shard is one of "
                                                f"{shard_count}")
     if shard_index is not None and not 0 <= int(shard_index) < int(b.shard_count):
-        raise BroadcastRejected("shard_count", f"this shard's index {shard_index} is outside 0..{b.shard_count - 1}")
+        raise BroadcastRejected("shard_index", f"this shard's index {shard_index} is outside 0..{b.shard_count - 1} "
+                                               f"(the broadcast's shard_count is {b.shard_count})")
     dt = _finite(b.time_step, "time_step", positive=True)
     ts = _finite(b.sortie_duration, "sortie_duration", positive=True)
     if ts < dt:
@@ -145,14 +134,9 @@ def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, 
     _finite(b.diffusion, "diffusion", nonneg=True)
     _finite(b.beacon_x, "beacon_x")
     _finite(b.beacon_y, "beacon_y")
-    k = np.asarray(b.hover_rate_per_row, dtype=float).reshape(-1)
     q = int(layout.num_rows)
-    if k.size != q:
-        raise BroadcastRejected("hover_rate_per_row", f"expected {q} rates (one per row, Q), got {k.size}")
-    if not np.all(np.isfinite(k)):
-        raise BroadcastRejected("hover_rate_per_row", "contains NaN or infinite rates")
-    if np.any(k < 0):
-        raise BroadcastRejected("hover_rate_per_row", f"contains negative rates (min {float(k.min())})")
+    k = finite_array(b.hover_rate_per_row, "hover_rate_per_row", size=q, nonneg=True,
+                     what="rates (one per row, Q)", error=BroadcastRejected)
     if np.any(k * dt > 1):
         raise BroadcastRejected("hover_rate_per_row", f"k_hov*time_step exceeds 1 (max rate {float(k.max())})")
     if not 1 <= int(b.switch_row) <= q:

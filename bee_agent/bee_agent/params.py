@@ -14,11 +14,12 @@ one per row), ``x_B``, ``y_B``, ``r_v``::
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import yaml
+
+from .checks import finite_array, finite_number
 
 KEYS = ("v", "D", "k_hov", "x_B", "y_B", "r_v")
 
@@ -27,13 +28,12 @@ class ParamsError(ValueError):
     """Malformed or out-of-range sortie parameters; the message names the field."""
 
 
+def _params_error(name, reason):
+    return ParamsError(f"{name}: {reason}")
+
+
 def _finite(value, name):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ParamsError(f"{name}: expected a number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise ParamsError(f"{name}: must be finite, got {value!r}")
-    return x
+    return finite_number(value, name, strict_type=True, error=_params_error)
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,9 +60,9 @@ class SortieParams:
         if r != int(r):
             raise ParamsError(f"r_v: expected an integer row number, got {self.switch_row!r}")
         object.__setattr__(self, "switch_row", int(r))
-        k = np.array(self.hover_rate_per_row, dtype=float).reshape(-1)
-        if k.size == 0 or not np.all(np.isfinite(k)):
-            raise ParamsError(f"k_hov: expected finite rates, got {self.hover_rate_per_row!r}")
+        k = np.array(finite_array(self.hover_rate_per_row, "k_hov", what="rates", error=_params_error))
+        if k.size == 0:
+            raise ParamsError(f"k_hov: expected at least one rate, got {self.hover_rate_per_row!r}")
         k.setflags(write=False)
         object.__setattr__(self, "hover_rate_per_row", k)
         if self.speed < 0:

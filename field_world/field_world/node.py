@@ -6,7 +6,7 @@ Parameters (``field_world/config/field_world_node.yaml``):
   YAML; only its ``field`` (and targets) are used.
 * ``frame_id`` (string, default ``field``): frame of the occupancy grid.
 
-Interfaces (QoS chosen on purpose, see docs/ROS.md):
+Interfaces (QoS chosen on purpose, see docs/ROS.md; names in :mod:`field_world.topics`):
 
 * service ``field/get_layout`` (``bee_interfaces/srv/GetFieldLayout``): the layout, for
   nodes that need it at start-up (the hive and every swarm shard call it);
@@ -16,18 +16,19 @@ Interfaces (QoS chosen on purpose, see docs/ROS.md):
 * topic ``field/occupancy`` (``nav_msgs/msg/OccupancyGrid``), latched the same way:
   0 free, 50 cultivar 1, 75 cultivar 2, 90 other cultivars, 100 hive (see
   :mod:`field_world.ros_convert`); resolution = ``cell_size`` in the scenario's unit (ft).
+
+It runs until SIGINT/SIGTERM (exit 0); a malformed scenario exits 2 with one line.
 """
 
 from __future__ import annotations
 
 import sys
 
-import rclpy
-import rclpy.executors
 from rclpy.node import Node
 
-from .ros_convert import declare_parameters, exit_watchdog, layout_to_msg, occupancy_grid_msg
-from .scenario import ScenarioError, load_scenario
+from .ros_convert import layout_to_msg, occupancy_grid_msg
+from .ros_runtime import declare_parameters, run_node
+from .scenario import load_scenario
 from .topics import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC, OCCUPANCY_TOPIC
 
 
@@ -41,19 +42,19 @@ class FieldWorldNode(Node):
         from nav_msgs.msg import OccupancyGrid
 
         self.config = declare_parameters(self, {"scenario": "wind", "frame_id": "field"})
-        self.scenario = load_scenario(self.config["scenario"])     # ScenarioError propagates to main()
+        self.scenario = load_scenario(self.config["scenario"])     # ScenarioError (a ValueError): exit 2
         self.layout = self.scenario.layout
         self._layout_msg = layout_to_msg(self.layout)
+        self.exit_code = None             # never set: serves until shut down
+        self.requests_served = 0
 
         self.layout_pub = self.create_publisher(FieldLayoutMsg, LAYOUT_TOPIC, LATCHED_QOS)
         self.occupancy_pub = self.create_publisher(OccupancyGrid, OCCUPANCY_TOPIC, LATCHED_QOS)
         self.service = self.create_service(GetFieldLayout, LAYOUT_SERVICE, self._on_get_layout)
-        self.requests_served = 0
 
         self.layout_pub.publish(self._layout_msg)
-        stamp = self.get_clock().now().to_msg()
         self.occupancy_pub.publish(occupancy_grid_msg(self.layout, frame_id=self.config["frame_id"],
-                                                      stamp=stamp))
+                                                      stamp=self.get_clock().now().to_msg()))
         c = self.layout.counts()
         self.get_logger().info(
             f"field of scenario {self.scenario.name!r} ({self.scenario.source}): {c['nx']} x {c['ny']} cells of "
@@ -63,31 +64,11 @@ class FieldWorldNode(Node):
     def _on_get_layout(self, request, response):
         response.layout = self._layout_msg
         self.requests_served += 1
-        self.get_logger().debug(f"layout served ({self.requests_served} requests)")
         return response
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = FieldWorldNode()
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():               # polls, so SIGINT/SIGTERM (context shut down) ends it promptly
-            executor.spin_once(timeout_sec=0.2)
-    except ScenarioError as exc:
-        print(f"field_world_node: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        exit_watchdog(code, name="field_world_node")
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(FieldWorldNode, name="field_world_node", args=args)
 
 
 if __name__ == "__main__":

@@ -68,12 +68,11 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         if mode != "closed":
             raise ValueError("wind_estimation: only meaningful with the closed-loop strategy")
         estimator = DriftEstimator(scenario, scheme=estimator_scheme or scheme, robots=planner.robots)
-    strat = SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
-                           predictor=planner.predict)
     n_plan = scenario.objective.sorties if mode == "open" or horizon == "remaining" else 1
-    strat.settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget_for(n_plan),
-                      "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
-                      "estimator_scheme": (estimator_scheme or scheme) if wind_estimation else None,
-                      "accounting": accounting, "horizon": horizon, "robots": planner.robots,
-                      "metric": planner.metric, "target_margin": float(target_margin)}
-    return strat
+    settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget_for(n_plan),
+                "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
+                "estimator_scheme": (estimator_scheme or scheme) if wind_estimation else None,
+                "accounting": accounting, "horizon": horizon, "robots": planner.robots,
+                "metric": planner.metric, "target_margin": float(target_margin)}
+    return SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
+                          predictor=planner.predict, settings=settings)

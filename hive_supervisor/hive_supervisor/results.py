@@ -1,15 +1,20 @@
-"""The result files of an optimisation run (``pollinate optimize --out DIR`` and the hive node).
+"""The result of an experiment, assembled and written (``pollinate optimize --out DIR`` and the hive node).
 
 ``DIR/params.yaml`` (loadable by ``pollinate evaluate --params``), ``DIR/result.json``,
 ``DIR/trace.png`` (objective per iteration, like the paper's Fig. 2) and ``DIR/visits.png``
-(visit heat maps, macro vs micro per sortie, like Figs. 3-5). ROS-free and simulator-free:
-both the offline CLI and ``hive_supervisor_node`` write their results through here.
+(visit heat maps, macro vs micro per sortie, like Figs. 3-5); for a run over ROS 2 also the
+run log ``DIR/ros_run.json`` and ``DIR/sorties.tsv``. ROS-free and simulator-free: both
+transports of the experiment engine (the in-process loop and ``hive_supervisor_node``)
+assemble their result with :func:`assemble_result` and write it through here. Every file
+is written atomically (a temporary file in the same folder, then a rename), so a reader
+never sees half a file.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import tempfile
 
 import numpy as np
 
@@ -38,6 +43,28 @@ def plain(obj):
         return obj.to_mapping()
     return obj
 
+
+
+def write_text_atomic(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (fsync'd)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: str, obj) -> None:
+    """``obj`` (made JSON-ready by :func:`plain`) as indented JSON, atomically."""
+    write_text_atomic(path, json.dumps(plain(obj), indent=1, default=float) + "\n")
 
 
 def closed_loop_section(closed, strategy) -> dict:
@@ -74,10 +101,10 @@ def write_result_files(out, scenario, strategy, result, params, macro, micro, cl
         summary.update({f"micro_{k}_mean": float(micro["per_run"][k]["mean"]) for k in ("f1", "f2", "f3")})
     if closed is not None:
         summary.update({f"closed_loop_{k}": float(closed["final_metrics"][k]) for k in ("f1", "f2", "f3")})
-    dump_params_file(os.path.join(out, "params.yaml"), params, name=name, description=description, metrics=summary)
-    with open(os.path.join(out, "result.json"), "w", encoding="utf-8") as fh:
-        json.dump(plain(result), fh, indent=1)
-        fh.write("\n")
+    tmp = os.path.join(out, ".params.yaml.tmp")
+    dump_params_file(tmp, params, name=name, description=description, metrics=summary)
+    os.replace(tmp, os.path.join(out, "params.yaml"))
+    write_json(os.path.join(out, "result.json"), result)
     if plots:
         figures(scenario, result, macro, micro, closed, traces, strategy, out)
 
@@ -178,3 +205,93 @@ def closed_loop_record(strategy, sorties, *, seed, shard_count, robots, true_win
         "final_drift_estimate": final_drift,
         "wall_time": wall_time,
     }
+
+
+# ------------------------------------------------------------------------------------
+# the result of a plan or a closed loop, the same for both transports
+# ------------------------------------------------------------------------------------
+def assemble_result(scenario, strategy, *, params, robots, optimization_wall_time, closed=None,
+                    validation_runs=0, extra=None) -> dict:
+    """``result.json`` of an experiment, without the micro validation (which only the
+    offline tools can run): scenario, the strategy's settings, the parameters flown or
+    planned, the planner's evaluations and trace(s), the macro re-evaluation of the
+    parameters and, for a closed loop (``closed``: :func:`closed_loop_record`), the
+    closed-loop section. ``extra`` (e.g. ``transport``, ``experiment_id``) is merged in.
+    Returns ``(result, macro, traces)``: the dict, the macro evaluation and the traces
+    (what :func:`write_result_files` also needs)."""
+    from .evaluation import evaluate_macro
+
+    settings = dict(strategy.settings)
+    n = int(robots)
+    result = {"scenario": scenario.name, "scenario_source": scenario.source, "settings": settings,
+              "robots": n, "sorties": scenario.objective.sorties, "validation_runs": int(validation_runs)}
+    result.update(extra or {})
+    if closed is None:
+        info = strategy.records[0].extra if strategy.records else {}
+        traces = [info.get("trace", [])]
+        result["evaluations"] = int(info.get("evaluations", 0))
+        result["optimizer_info"] = plan_info(info)
+    else:
+        traces = [r.extra.get("trace", []) for r in strategy.records]
+        result["evaluations"] = int(sum(int(r.extra.get("evaluations", 0)) for r in strategy.records))
+        result["closed_loop"] = closed_loop_section(closed, strategy)
+    result["wall_time_optimization"] = float(optimization_wall_time)
+    result["params"] = [p.to_mapping() for p in params]
+    macro = evaluate_macro(scenario, params, scheme=settings.get("scheme", "paper"),
+                           accounting=settings.get("accounting", "cumulative"), robots=n)
+    result["macro"] = macro_section(macro, closed_loop=closed is not None)
+    result["trace"] = traces[0] if closed is None else traces
+    return result, macro, traces
+
+
+def write_closed_loop_files(out, scenario, strategy, closed, *, plots=True, source="pollinate optimize",
+                            extra=None, micro_validation=None, micro=None, validation_runs=0,
+                            optimization_wall_time=None) -> dict:
+    """Assemble (:func:`assemble_result`) and write (:func:`write_result_files`) the result of
+    a closed-loop run record ``closed`` into ``out``; returns the result dict.
+    ``micro_validation``/``micro``: the section and the micro evaluation of the offline
+    validation, where there is one; ``optimization_wall_time`` defaults to the planning
+    time summed over the sorties."""
+    if optimization_wall_time is None:
+        optimization_wall_time = sum(s["plan_wall_time"] for s in closed["sorties"])
+    params = list(closed["params"])
+    result, macro, traces = assemble_result(scenario, strategy, params=params, robots=closed["robots"],
+                                            closed=closed, optimization_wall_time=optimization_wall_time,
+                                            validation_runs=validation_runs, extra=extra)
+    if micro_validation is not None:
+        result["micro_validation"] = micro_validation
+    result["wall_time"] = closed["wall_time"]
+    st = strategy.settings
+    write_result_files(out, scenario, strategy, result, params, macro, micro, closed, traces, plots=plots,
+                       name=f"{scenario.name}-{strategy.mode}-{st.get('optimizer', '')}",
+                       description=f"{source} --scenario {scenario.name} --strategy {strategy.mode} --optimizer "
+                                   f"{st.get('optimizer', '')} --seed {closed['seed']} (N={closed['robots']}, "
+                                   f"{closed['shard_count']} shard(s), {st.get('scheme', 'paper')}, "
+                                   f"{st.get('accounting', 'cumulative')})")
+    return result
+
+
+SORTIE_COLUMNS = ("sortie", "v", "D", "k_hov", "x_B", "y_B", "r_v", "visits", "f1", "f2", "f3", "plan_s", "wait_s")
+
+
+def sorties_tsv(rows) -> str:
+    """The run log's rows (``Experiment.run_log()["sorties"]``) as a TSV table."""
+    lines = ["\t".join(SORTIE_COLUMNS)]
+    for row in rows:
+        vals = []
+        for c in SORTIE_COLUMNS:
+            v = row[c]
+            if isinstance(v, list):
+                v = "[" + ",".join(f"{x:.4g}" for x in v) + "]"
+            elif isinstance(v, float):
+                v = f"{v:.4f}" if c in ("f1", "f2") else f"{v:.4g}"
+            vals.append(str(v))
+        lines.append("\t".join(vals))
+    return "\n".join(lines) + "\n"
+
+
+def write_run_log(out: str, info: dict) -> None:
+    """``out/ros_run.json`` (``info``: :meth:`hive_supervisor.experiment.Experiment.run_log`)
+    and ``out/sorties.tsv``."""
+    write_json(os.path.join(out, "ros_run.json"), info)
+    write_text_atomic(os.path.join(out, "sorties.tsv"), sorties_tsv(info["sorties"]))

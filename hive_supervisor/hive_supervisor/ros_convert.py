@@ -1,6 +1,6 @@
 """The hive's side of the ROS messages: uploads in, broadcasts and status out.
 
-Message types are imported lazily; the hive's logic (:mod:`.strategy`,
+Message types are imported lazily; the hive's logic (:mod:`.experiment`,
 :mod:`.uploads`) never sees a message. Sequence fields go through ``array.array``
 buffers (:mod:`field_world.ros_convert`).
 """
@@ -10,9 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from bee_agent.broadcast import Broadcast
+from bee_agent.upload import Upload
 from field_world.ros_convert import f64_array, to_numpy
-
-from .uploads import Upload
 
 
 def broadcast_to_msg(b: Broadcast, *, stamp=None):
@@ -41,7 +40,7 @@ def broadcast_to_msg(b: Broadcast, *, stamp=None):
 
 
 def upload_from_msg(msg) -> Upload:
-    """The :class:`Upload` of a ``bee_interfaces/VisitUpload`` message (not validated)."""
+    """The :class:`bee_agent.upload.Upload` of a ``bee_interfaces/VisitUpload`` message (not validated)."""
     return Upload(
         experiment_id=str(msg.experiment_id), sortie_index=int(msg.sortie_index),
         shard_index=int(msg.shard_index), shard_count=int(msg.shard_count),
@@ -50,19 +49,19 @@ def upload_from_msg(msg) -> Upload:
         simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time))
 
 
-def status_msg(*, experiment_id: str, state: str, sortie_index: int, sortie_count: int,
-               metrics: dict | None = None, message: str = ""):
-    """A ``bee_interfaces/HiveStatus``; ``metrics`` a mapping with f1, f2, f3 (NaN if absent)."""
+def status_msg(status):
+    """A ``bee_interfaces/HiveStatus`` of a :class:`hive_supervisor.experiment.Status`
+    (f1..f3 NaN before the first upload)."""
     from bee_interfaces.msg import HiveStatus
 
     msg = HiveStatus()
-    msg.experiment_id = str(experiment_id)
-    msg.state = str(state)
-    msg.sortie_index = int(sortie_index)
-    msg.sortie_count = int(sortie_count)
-    m = metrics or {}
+    msg.experiment_id = str(status.experiment_id)
+    msg.state = str(status.state)
+    msg.sortie_index = int(status.sortie_index)
+    msg.sortie_count = int(status.sortie_count)
+    m = status.metrics or {}
     msg.f1 = float(m.get("f1", float("nan")))
     msg.f2 = float(m.get("f2", float("nan")))
     msg.f3 = float(m.get("f3", float("nan")))
-    msg.message = str(message)
+    msg.message = str(status.message)
     return msg

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bee_agent.checks import InvalidValue, visit_map
 from bee_agent.params import SortieParams
 
 from . import metrics
@@ -39,20 +40,8 @@ MODES = ("open", "closed")
 HORIZONS = ("single", "remaining")
 
 
-class UploadError(ValueError):
-    """An upload that does not fit the strategy's state; the message names the field."""
-
-
-def check_visit_map(visits, num_cells: int, field_name: str = "visits_per_cell") -> np.ndarray:
-    """Return ``visits`` as a float array (M,), or raise :class:`UploadError`."""
-    arr = np.asarray(visits, dtype=float).reshape(-1)
-    if arr.size != num_cells:
-        raise UploadError(f"{field_name}: expected {num_cells} cells, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise UploadError(f"{field_name}: contains NaN or infinite values")
-    if np.any(arr < 0):
-        raise UploadError(f"{field_name}: contains negative visit counts")
-    return arr
+class UploadError(InvalidValue):
+    """An upload that does not fit the strategy's state; ``field`` names the field."""
 
 
 @dataclass
@@ -71,7 +60,7 @@ class SortieStrategy:
     """Drives beta sorties of a scenario; see the module docstring."""
 
     def __init__(self, scenario, planner, *, mode: str = "closed", horizon: str = "single",
-                 drift_estimator=None, predictor=None):
+                 drift_estimator=None, predictor=None, settings: dict | None = None):
         if mode not in MODES:
             raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
         if horizon not in HORIZONS:
@@ -84,6 +73,7 @@ class SortieStrategy:
         self.drift_estimator = drift_estimator
         self.predictor = predictor          # callable(params, drift) -> predicted visits (M,), optional
         self.sortie_count = scenario.objective.sorties
+        self.settings = dict(settings or {})   # how it was built (recorded in result files)
         self.records: list[SortieRecord] = []
         self._open_plan: list | None = None
 
@@ -150,15 +140,14 @@ class SortieStrategy:
         for a wrong size, negative/NaN counts, or a sortie that was not broadcast or
         differs from the one already recorded.
         """
-        arr = check_visit_map(visits, self.layout.num_cells)
+        arr = visit_map(visits, self.layout.num_cells, "visits_per_cell", error=UploadError)
         if not 1 <= sortie_index <= len(self.records):
-            raise UploadError(f"sortie_index: {sortie_index} was not broadcast "
-                              f"(next expected {self.sortie_index})")
+            raise UploadError("sortie_index", f"{sortie_index} was not broadcast (next expected {self.sortie_index})")
         rec = self.records[sortie_index - 1]
         if rec.uploaded_visits is not None:
             if np.array_equal(rec.uploaded_visits, arr):
                 return False
-            raise UploadError(f"sortie_index: sortie {sortie_index} already has a different upload (stale)")
+            raise UploadError("sortie_index", f"sortie {sortie_index} already has a different upload (stale)")
         rec.uploaded_visits = arr
         return True
 
@@ -168,4 +157,14 @@ class SortieStrategy:
         return metrics.summary(self.recorded_visits, self.layout)
 
     def params_list(self) -> list:
+        """Parameters of the sorties planned so far (flown or being flown)."""
         return [r.params for r in self.records]
+
+    def open_loop_plan(self) -> list:
+        """Open loop: the whole plan of :attr:`sortie_count` sorties (planned by the
+        first :meth:`next_sortie` call, which this makes if it has not happened yet)."""
+        if self.mode != "open":
+            raise RuntimeError("open_loop_plan: only the open-loop strategy plans every sortie at once")
+        if self._open_plan is None and not self.done:
+            self.next_sortie()
+        return list(self._open_plan)

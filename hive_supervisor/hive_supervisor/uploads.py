@@ -25,12 +25,14 @@ length, negative, NaN or infinite; ``robots_flown`` differs from the shard's sha
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from bee_agent.broadcast import MessageRejected
+from bee_agent.checks import finite_number, visit_map
+from bee_agent.shares import shard_share
+from bee_agent.upload import Upload
 
 ACCEPTED = "accepted"
 DUPLICATE = "duplicate"
@@ -38,36 +40,6 @@ DUPLICATE = "duplicate"
 
 class UploadRejected(MessageRejected):
     """An upload the hive refuses; ``field`` is the message field at fault."""
-
-
-@dataclass(frozen=True, eq=False)
-class Upload:
-    """ROS-free form of one ``VisitUpload`` message (same field names)."""
-
-    experiment_id: str
-    sortie_index: int
-    shard_index: int
-    shard_count: int
-    robots_flown: int
-    nx: int
-    ny: int
-    visits_per_cell: np.ndarray
-    simulated_time: float = 0.0
-    wall_time: float = 0.0
-
-    def same_content(self, other: "Upload") -> bool:
-        """True when both carry the same data (timing fields ignored)."""
-        return (self.experiment_id == other.experiment_id and self.sortie_index == other.sortie_index
-                and self.shard_index == other.shard_index and self.shard_count == other.shard_count
-                and self.robots_flown == other.robots_flown and self.nx == other.nx and self.ny == other.ny
-                and np.array_equal(self.visits_per_cell, other.visits_per_cell))
-
-
-def shard_share(n_robots: int, shard_index: int, shard_count: int) -> int:
-    """Robots of shard ``k`` when ``N`` robots are split over ``K`` shards: the first
-    ``N mod K`` shards fly one robot more (same rule as ``swarm_sim.micro.shard_share``)."""
-    base, extra = divmod(int(n_robots), int(shard_count))
-    return base + (1 if int(shard_index) < extra else 0)
 
 
 @dataclass
@@ -150,17 +122,9 @@ class UploadCollector:
             raise UploadRejected("nx", f"upload grid has nx={up.nx}, the field has nx={self.nx}")
         if int(up.ny) != self.ny:
             raise UploadRejected("ny", f"upload grid has ny={up.ny}, the field has ny={self.ny}")
-        v = np.asarray(up.visits_per_cell, dtype=float).reshape(-1)
-        if v.size != self.num_cells:
-            raise UploadRejected("visits_per_cell", f"expected {self.num_cells} entries (nx*ny), got {v.size}")
-        if not np.all(np.isfinite(v)):
-            raise UploadRejected("visits_per_cell", "contains NaN or infinite values")
-        if np.any(v < 0):
-            raise UploadRejected("visits_per_cell", f"contains negative counts (min {float(v.min())})")
+        visit_map(up.visits_per_cell, self.num_cells, "visits_per_cell", error=UploadRejected)
         for name in ("simulated_time", "wall_time"):
-            t = float(getattr(up, name))
-            if not math.isfinite(t) or t < 0:
-                raise UploadRejected(name, f"must be finite and >= 0, got {t}")
+            finite_number(getattr(up, name), name, nonneg=True, error=UploadRejected)
         sortie = self._sorties.get(j)
         if sortie is None:
             raise UploadRejected("sortie_index", f"sortie {j} was never broadcast by this hive")

@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bee_agent.checks import finite_number, finite_vector2
+from bee_agent.shares import shard_share
 from bee_agent.controller import (FLYING, HOVERING, LOST, STATE_DTYPE, controller_step,
                                   hover_probability_per_cell, rebuild_lists, record_visits,
                                   resume_probability)
@@ -105,16 +106,6 @@ def sortie_seed_sequence(seed, sortie_index=1, run_index=0, shard_index=0) -> np
 def make_rng(seed, sortie_index=1, run_index=0, shard_index=0) -> np.random.Generator:
     """The ``Generator(PCG64)`` of one (sortie, run, shard)."""
     return np.random.Generator(np.random.PCG64(sortie_seed_sequence(seed, sortie_index, run_index, shard_index)))
-
-
-def shard_share(n_robots: int, shard_index: int, shard_count: int) -> int:
-    """Robots simulated by shard ``k`` of ``K``: ``N // K + (k < N % K)`` (they sum to N)."""
-    n, k, kk = int(n_robots), int(shard_index), int(shard_count)
-    if kk < 1 or not 0 <= k < kk:
-        raise ValueError(f"shard {k} of {kk}: need shard_count >= 1 and 0 <= shard_index < shard_count")
-    if n < 0:
-        raise ValueError(f"n_robots must be >= 0, got {n}")
-    return n // kk + (1 if k < n % kk else 0)
 
 
 # ---------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import numpy as np
 from field_world.ros_convert import f64_array, to_numpy
 
 from bee_agent.broadcast import Broadcast
+from bee_agent.upload import Upload
 
 
 def broadcast_from_msg(msg) -> Broadcast:
@@ -27,20 +28,19 @@ def broadcast_from_msg(msg) -> Broadcast:
         seed=int(msg.seed))
 
 
-def upload_msg(*, experiment_id: str, sortie_index: int, shard_index: int, shard_count: int, robots_flown: int,
-               nx: int, ny: int, visits, simulated_time: float = 0.0, wall_time: float = 0.0):
-    """A ``bee_interfaces/VisitUpload`` for one shard's sortie."""
+def upload_to_msg(up: Upload):
+    """A ``bee_interfaces/VisitUpload`` carrying ``up`` (swarm side)."""
     from bee_interfaces.msg import VisitUpload
 
     msg = VisitUpload()
-    msg.experiment_id = str(experiment_id)
-    msg.sortie_index = int(sortie_index)
-    msg.shard_index = int(shard_index)
-    msg.shard_count = int(shard_count)
-    msg.robots_flown = int(robots_flown)
-    msg.nx = int(nx)
-    msg.ny = int(ny)
-    msg.visits_per_cell = f64_array(visits)
-    msg.simulated_time = float(simulated_time)
-    msg.wall_time = float(wall_time)
+    msg.experiment_id = str(up.experiment_id)
+    msg.sortie_index = int(up.sortie_index)
+    msg.shard_index = int(up.shard_index)
+    msg.shard_count = int(up.shard_count)
+    msg.robots_flown = int(up.robots_flown)
+    msg.nx = int(up.nx)
+    msg.ny = int(up.ny)
+    msg.visits_per_cell = f64_array(up.visits_per_cell)
+    msg.simulated_time = float(up.simulated_time)
+    msg.wall_time = float(up.wall_time)
     return msg

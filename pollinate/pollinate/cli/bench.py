@@ -19,7 +19,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from ..bench_macro import bench_macro, format_table as macro_table
+    from hive_supervisor.bench_macro import bench_macro, format_table as macro_table
     from swarm_sim.bench_micro import bench_micro, format_table as micro_table
 
     macro_rows = bench_macro(quick=args.quick)

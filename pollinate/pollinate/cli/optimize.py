@@ -11,10 +11,10 @@ import numpy as np
 
 from field_world.scenario import load_scenario
 
-from .. import metrics
-from ..optimize import DEFAULT_BUDGET_PER_SORTIE, OPTIMIZERS
-from ..results import closed_loop_section, macro_section, write_result_files
-from ..strategy import HORIZONS, MODES
+from hive_supervisor.optimize import DEFAULT_BUDGET_PER_SORTIE, OPTIMIZERS
+from hive_supervisor.results import assemble_result, write_result_files
+from hive_supervisor.strategy import HORIZONS, MODES
+
 from .common import add_model_options, add_scenario_option
 
 
@@ -114,18 +114,22 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                       estimator_scheme=None, target_margin=0.0) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
-    Returns the result dictionary (also written to ``out/result.json`` when ``out``).
+    Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
+    sortie in process (:func:`pollinate.inprocess.run_closed_loop_in_process`). Then
+    the parameters are validated in ``validation_runs`` fresh micro runs. Returns the
+    result dictionary (also written to ``out/result.json`` when ``out``), assembled by
+    :func:`hive_supervisor.results.assemble_result` as the hive node's.
     """
-    from ..evaluation import evaluate_macro, evaluate_micro
-    from ..offline import run_closed_loop_in_process
-    from ..planning import build_strategy
+    from hive_supervisor.optimize import default_budget
+    from hive_supervisor.planning import build_strategy
+
+    from ..evaluation import evaluate_micro
+    from ..inprocess import run_closed_loop_in_process
 
     mode = strategy or scenario.objective.strategy
     n = int(robots or scenario.swarm.robots)
     beta = scenario.objective.sorties
     plans = 1 if mode == "open" else beta
-    from ..optimize import default_budget
-
     n_plan = beta if (mode == "open" or horizon == "remaining") else 1
     per_plan = budget if budget is not None else default_budget(optimizer, n_plan)
     prog = Progress(per_plan * plans, desc=f"optimize {scenario.name}") if progress else None
@@ -134,18 +138,10 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                            robots=n, optimizer_options=optimizer_options, progress=prog,
                            estimator_scheme=estimator_scheme, target_margin=target_margin)
     t0 = time.perf_counter()
-    result = {"scenario": scenario.name, "scenario_source": scenario.source, "settings": dict(strat.settings),
-              "robots": n, "sorties": beta, "validation_runs": int(validation_runs)}
     if mode == "open":
-        params = [strat.next_sortie()]
-        info = strat.records[0].extra
-        params = list(strat._open_plan)
+        params = strat.open_loop_plan()
         if prog:
             prog.end_plan()
-        opt_wall = time.perf_counter() - t0
-        traces = [info.get("trace", [])]
-        result["evaluations"] = int(info.get("evaluations", 0))
-        result["optimizer_info"] = {k: v for k, v in info.items() if k != "trace"}
         closed = None
     else:
         def loop_msg(text):
@@ -156,16 +152,11 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
         closed = run_closed_loop_in_process(scenario, strat, seed=seed, shard_count=shards, robots=n,
                                             progress=loop_msg)
         params = list(closed["params"])
-        opt_wall = time.perf_counter() - t0
-        traces = [r.extra.get("trace", []) for r in strat.records]
-        result["evaluations"] = int(sum(int(r.extra.get("evaluations", 0)) for r in strat.records))
-        result["closed_loop"] = closed_loop_section(closed, strat)
+    opt_wall = time.perf_counter() - t0
     if prog:
         prog.close()
-    result["wall_time_optimization"] = opt_wall
-    result["params"] = [p.to_mapping() for p in params]
-    macro = evaluate_macro(scenario, params, scheme=scheme, accounting=accounting, robots=n)
-    result["macro"] = macro_section(macro, closed_loop=(mode == "closed"))
+    result, macro, traces = assemble_result(scenario, strat, params=params, robots=n, closed=closed,
+                                            optimization_wall_time=opt_wall, validation_runs=validation_runs)
     micro = None
     if validation_runs and validation_runs > 0:
         t1 = time.perf_counter()
@@ -181,16 +172,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
             "note": ("open-loop replay of the parameters in fresh micro runs" if mode == "closed"
                      else "the plan flown in independent micro runs"),
         }
-        if "cultivar_ratio" in micro:
-            ratios = []
-            pr = micro["_per_run_visits"]
-            for r in range(pr.shape[0]):
-                ratios.append(metrics.cultivar_ratio(metrics.objective_visits(pr[r], accounting), scenario.layout,
-                                                     *scenario.layout.cultivars[:2]))
-            result["micro_validation"]["cultivar_ratio_per_run"] = {"mean": float(np.mean(ratios)),
-                                                                   "sd": float(np.std(ratios, ddof=1))
-                                                                   if len(ratios) > 1 else 0.0}
-    result["trace"] = traces[0] if mode == "open" else traces
+        if "cultivar_ratio_per_run" in micro:
+            result["micro_validation"]["cultivar_ratio_per_run"] = micro["cultivar_ratio_per_run"]
     result["wall_time"] = time.perf_counter() - t0
     if out:
         write_result_files(out, scenario, strat, result, params, macro, micro, closed, traces, plots=plots,

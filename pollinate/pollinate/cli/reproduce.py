@@ -19,7 +19,7 @@ import numpy as np
 
 from field_world.scenario import load_scenario
 
-from .. import metrics
+from hive_supervisor import metrics
 from .common import resolve_params, write_json
 
 NONUNIFORM_MARGIN = 0.08
@@ -91,7 +91,9 @@ def _k(k):
 
 def evaluate_table(scenario, name, *, runs, seed, robots=None):
     """The paper's parameters in our macro model (both accountings) and micro model."""
-    from ..evaluation import evaluate_macro, evaluate_micro
+    from hive_supervisor.evaluation import evaluate_macro
+
+    from ..evaluation import micro_runs, score_micro_runs
 
     q = scenario.layout.num_rows
     params = [p.for_rows(q) for p in resolve_params(name)]
@@ -100,16 +102,11 @@ def evaluate_table(scenario, name, *, runs, seed, robots=None):
         mac = evaluate_macro(scenario, params, accounting=acc, robots=robots)
         out[f"macro_{acc}"] = {k: mac[k] for k in ("f1", "f2", "f3")}
         out[f"macro_{acc}"]["cultivar_ratio"] = mac.get("cultivar_ratio")
-    mic = evaluate_micro(scenario, params, runs=runs, seed=seed + 7, accounting="cumulative", robots=robots)
+    per_run = micro_runs(scenario, params, runs=runs, seed=seed + 7, robots=robots)
+    mic = score_micro_runs(scenario.layout, per_run, "cumulative")
     out["micro_cumulative"] = {"per_run": mic["per_run"], "cultivar_ratio": mic.get("cultivar_ratio"),
                                "cultivar_mean_visits": mic["cultivar_mean_visits"]}
-    pr = mic["_per_run_visits"]
-    out["micro_paper-eq17"] = {"per_run": {}}
-    obj = metrics.objective_visits(pr, "paper-eq17")
-    for k in metrics.METRICS:
-        vals = np.asarray(metrics.metric(k, obj, scenario.layout.target_visits_per_cell))
-        out["micro_paper-eq17"]["per_run"][k] = {"mean": float(vals.mean()),
-                                                  "sd": float(vals.std(ddof=1)) if len(vals) > 1 else 0.0}
+    out["micro_paper-eq17"] = {"per_run": score_micro_runs(scenario.layout, per_run, "paper-eq17")["per_run"]}
     return out
 
 
@@ -185,7 +182,7 @@ def run(args) -> int:
 def _metropolis_same_wall(scenario, wall, *, seed, runs, out):
     """The paper's Metropolis with the evaluations that fit in ``wall`` seconds on this
     machine (calibrated by a short run), guarded by a time limit."""
-    from ..planning import build_planner
+    from hive_supervisor.planning import build_planner
     from .optimize import optimize_scenario
 
     pl = build_planner(scenario, optimizer="metropolis", budget=90, seed=seed)
@@ -211,7 +208,7 @@ def _brief(r):
 
 
 def _plainify(obj):
-    from ..results import plain
+    from hive_supervisor.results import plain
 
     return plain(obj)
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..evaluation import evaluate_macro, evaluate_micro
+from hive_supervisor.evaluation import evaluate_macro
+
+from ..evaluation import evaluate_micro
 from .common import add_model_options, add_scenario_option, check_runs, load_checked, write_json
 
 
@@ -62,7 +64,7 @@ def run(args) -> int:
                                "micro": {k: micro[k] for k in ("f1", "f2", "f3", "cultivar_mean_visits", "per_run")}})
         print(f"wrote {args.json}")
     if args.plot:
-        from ..plots import plot_visit_maps
+        from hive_supervisor.plots import plot_visit_maps
 
         maps, titles = [], []
         for j in range(len(params)):

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from bee_agent.checks import finite_vector2
 
-from ..evaluation import evaluate_macro, evaluate_micro, jsonable
+from hive_supervisor.evaluation import evaluate_macro, jsonable
+
+from ..evaluation import evaluate_micro
 from .common import add_model_options, add_scenario_option, check_runs, load_checked, write_json
 
 
@@ -65,7 +67,7 @@ def run(args) -> int:
         write_json(args.json, jsonable(res))
         print(f"wrote {args.json}")
     if args.plot:
-        from ..plots import plot_visit_maps
+        from hive_supervisor.plots import plot_visit_maps
 
         maps = list(res["per_sortie_visits"]) + [res["visits"]]
         titles = [f"{res['model']} sortie {j}" for j in range(1, len(params) + 1)] + [f"{res['model']} cumulative"]

@@ -9,7 +9,7 @@ from importlib import resources
 from bee_agent.params import ParamsError, load_params_file
 from field_world.scenario import load_scenario
 
-from ..metrics import ACCOUNTINGS
+from hive_supervisor.metrics import ACCOUNTINGS
 
 DEFAULT_SCHEME = "paper"
 
@@ -21,7 +21,7 @@ def add_scenario_option(parser, required=False, default=None):
 
 
 def add_model_options(parser):
-    from ..macro import SCHEMES
+    from hive_supervisor.macro import SCHEMES
 
     parser.add_argument("--scheme", choices=SCHEMES, default=DEFAULT_SCHEME,
                         help="macro-model rate scheme (default: paper, the paper's k^d + k^v1 - k^v2)")

@@ -1,8 +1,8 @@
 """``pollinate``: the offline tools (layout, evaluate, compare, optimize, reproduce, bench).
 
 Each subcommand is a module of this package with ``add_parser(subparsers)`` and
-``run(args) -> int``. This is the one place where the hive's optimiser and the
-swarm simulator meet, to validate parameters in the micro model as the paper does.
+``run(args) -> int``. A bad option or input file ends with one line naming it and
+exit status 2.
 """
 
 from __future__ import annotations

@@ -1,0 +1,173 @@
+"""What every node of the system shares at run time: ``main()``, parameters, the layout client.
+
+* :func:`run_node` -- the one ``main()`` of every node: ``rclpy.init``, build the node,
+  spin until the node says it is finished (``node.exit_code`` set) or the context is
+  shut down (SIGINT/SIGTERM), let the last messages go out, tear down, and return the
+  exit code. A configuration error while building the node (``ValueError``: a bad
+  parameter, a malformed scenario) prints one line naming it and returns 2.
+* :func:`declare_parameters` -- declare a node's parameters from a defaults table.
+* :class:`LayoutClient` -- ask field_world for the layout (``field/get_layout``),
+  event-driven: the request goes out when the service is ready, the answer arrives in a
+  done callback; a deadline ends the wait.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_CONFIG = 2
+
+
+def run_node(make_node, *, name: str, args=None, interrupted_code: int = EXIT_OK, linger: float = 0.3) -> int:
+    """Run the node built by ``make_node()`` until it finishes; return the exit code.
+
+    The node signals the end of its work by setting ``node.exit_code`` (an int). A node
+    that never does (field_world) runs until SIGINT/SIGTERM, and then the exit code is
+    ``interrupted_code``. After the end, the executor spins ``linger`` seconds more so
+    that a final latched status and the last log lines go out."""
+    import rclpy
+    import rclpy.executors
+
+    rclpy.init(args=args)
+    node = None
+    code = EXIT_FAILED
+    watchdog = None
+    try:
+        node = make_node()
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and getattr(node, "exit_code", None) is None:
+            executor.spin_once(timeout_sec=0.1)
+        finished = getattr(node, "exit_code", None)
+        if finished is not None:
+            t_end = time.monotonic() + linger
+            while rclpy.ok() and time.monotonic() < t_end:
+                executor.spin_once(timeout_sec=0.05)
+        code = finished if finished is not None else interrupted_code
+    except ValueError as exc:          # bad parameters or scenario: one line, no traceback
+        print(f"{name}: {exc}", file=sys.stderr)
+        code = EXIT_CONFIG
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        code = interrupted_code
+    finally:
+        watchdog = exit_watchdog(code, name=name)
+        if node is not None:
+            if hasattr(node, "stop"):
+                node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+        watchdog.cancel()
+    return code
+
+
+def exit_watchdog(code: int, seconds: float = 3.0, name: str = "node") -> threading.Timer:
+    """Start a daemon timer that ends the process with ``code`` if tearing the node down
+    (``destroy_node``, ``rclpy.try_shutdown``: DDS participant deletion) takes longer than
+    ``seconds``. Rarely, under load, that teardown was seen to hang; a node that finished
+    its work must still exit. The caller cancels the timer once the teardown is over."""
+
+    def _force():
+        sys.stderr.write(f"{name}: shutdown did not finish within {seconds:g} s; exiting with {code}\n")
+        sys.stderr.flush()
+        os._exit(code)
+
+    timer = threading.Timer(seconds, _force)
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
+def declare_parameters(node, defaults: dict) -> dict:
+    """Declare ``defaults`` (name -> default) on ``node`` with dynamic typing -- so that
+    ``-p wind_x:=1`` (an integer) is accepted for a float parameter -- and return the
+    values, converted to the type of each default (``ValueError`` naming the parameter
+    when a value cannot be converted)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    out = {}
+    for name, default in defaults.items():
+        node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+        value = node.get_parameter(name).value
+        if value is None:
+            value = default
+        try:
+            if isinstance(default, bool):
+                if isinstance(value, str):
+                    value = value.strip().lower() in ("1", "true", "yes", "on")
+                else:
+                    value = bool(value)
+            elif isinstance(default, int):
+                value = int(value)
+            elif isinstance(default, float):
+                value = float(value)
+            elif isinstance(default, str):
+                value = str(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected a {type(default).__name__}, got {value!r}") from None
+        out[name] = value
+    return out
+
+
+class LayoutClient:
+    """Get the field layout from ``field/get_layout`` once, event-driven.
+
+    A timer (``poll`` s) only checks whether the service is ready and sends the request;
+    the response is handled by the future's done callback, which calls
+    ``on_layout(layout)`` (a :class:`field_world.layout.FieldLayout`) in the executor
+    thread. A failed request is retried; an invalid layout or no layout by ``timeout``
+    seconds calls ``on_failure(message)`` once."""
+
+    def __init__(self, node, *, on_layout, on_failure, timeout: float, poll: float = 0.1):
+        from bee_interfaces.srv import GetFieldLayout
+
+        from .topics import LAYOUT_SERVICE
+
+        self.node = node
+        self.on_layout = on_layout
+        self.on_failure = on_failure
+        self.timeout = float(timeout)
+        self.service = LAYOUT_SERVICE
+        self._request = GetFieldLayout.Request()
+        self._client = node.create_client(GetFieldLayout, LAYOUT_SERVICE)
+        self._future = None
+        self._done = False
+        self._t0 = time.monotonic()
+        self._timer = node.create_timer(poll, self._tick)
+
+    def _tick(self):
+        if self._done:
+            return
+        if time.monotonic() - self._t0 > self.timeout:
+            self._finish()
+            self.on_failure(f"no field layout from {self.service} within {self.timeout:g} s; is field_world_node "
+                            f"running (same ROS_DOMAIN_ID)?")
+            return
+        if self._future is None and self._client.service_is_ready():
+            self._future = self._client.call_async(self._request)
+            self._future.add_done_callback(self._on_response)
+
+    def _on_response(self, future):
+        if self._done:
+            return
+        if future.exception() is not None:
+            self.node.get_logger().warning(f"layout request failed ({future.exception()}); retrying")
+            self._future = None
+            return
+        from .ros_convert import layout_from_msg
+
+        self._finish()
+        try:
+            layout = layout_from_msg(future.result().layout)
+        except ValueError as exc:
+            self.on_failure(f"the field layout from {self.service} is invalid: {exc}")
+            return
+        self.on_layout(layout)
+
+    def _finish(self):
+        self._done = True
+        self._timer.cancel()

@@ -1,0 +1,385 @@
+"""The experiment engine: one experiment's life, the one sortie loop of the code base (pure, no ROS).
+
+For ``j = 1 .. beta`` the engine
+
+1. **plans** sortie ``j`` (``strategy.next_sortie()``: the macro model and optimiser,
+   from the visits recorded so far in the closed loop);
+2. **broadcasts** it through its transport (:meth:`Transport.send_broadcast`) as a
+   :class:`bee_agent.broadcast.Broadcast` to ``K`` shards;
+3. **collects** the ``K`` shard uploads (:meth:`Experiment.offer_upload`, validated by
+   :class:`hive_supervisor.uploads.UploadCollector`: a bad upload is refused naming the
+   field and changes nothing, an identical duplicate is ignored), for at most
+   ``sortie_timeout`` seconds of the engine's clock;
+4. **records** their sum with the strategy (``strategy.record_upload``) and a row of the
+   run log; then plans the next sortie, and after sortie ``beta`` is done.
+
+Failure paths: a sortie whose uploads are not all in by its deadline fails the
+experiment naming the missing shard(s); a stop request (SIGINT, test tear-down) fails
+it as "stopped"; an exception while planning fails it with the exception's text.
+In each case the engine publishes a ``failed`` status and keeps what it recorded.
+
+A *transport* moves messages and nothing else; it has two methods (:class:`Transport`):
+``send_broadcast(broadcast)`` and ``publish_status(status)``. Uploads reach the engine
+through :meth:`Experiment.offer_upload` (from any thread), and time passes on the
+engine's ``clock``. The in-process loop (``pollinate.inprocess``: the micro model flies
+each broadcast at once) and the ROS 2 hive node (``hive_supervisor.node``: DDS) are
+the two transports; both drive :meth:`Experiment.run`, so a run over DDS and a run in
+process take the same decisions and give the same results.
+
+:meth:`Experiment.step` does one piece of work and never waits, so the engine can be
+driven by hand (the unit tests do, with a fake transport and a fake clock);
+:meth:`Experiment.run` is ``step`` in a loop that sleeps on a condition variable while
+it waits for uploads.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from bee_agent.broadcast import Broadcast
+
+from .results import closed_loop_record, sortie_entry
+from .uploads import DUPLICATE, UploadCollector, UploadRejected
+
+PLANNING = "planning"      # phases of the engine (the published status states are below)
+WAITING = "waiting"
+DONE = "done"
+FAILED = "failed"
+
+#: ``HiveStatus.state`` values: ``broadcast`` while planning and sending sortie ``j``,
+#: ``waiting`` for its uploads, then ``done`` or ``failed``.
+STATUS_STATES = ("broadcast", "waiting", "done", "failed")
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+
+
+@dataclass(frozen=True)
+class Status:
+    """What the hive says about itself (``bee_interfaces/HiveStatus`` without the stamp)."""
+
+    experiment_id: str
+    state: str
+    sortie_index: int
+    sortie_count: int
+    metrics: dict | None = None      # f1, f2, f3 of the visits recorded so far (None before the first)
+    message: str = ""
+
+
+class Transport(Protocol):
+    """How the engine talks to the swarm (see the module docstring)."""
+
+    def send_broadcast(self, broadcast: Broadcast) -> None:
+        """Deliver ``broadcast`` to every shard (uploads come back via ``offer_upload``)."""
+
+    def publish_status(self, status: Status) -> None:
+        """Tell the world what the hive is doing."""
+
+
+@dataclass
+class SortieLogRow:
+    """One completed sortie as the run log (``ros_run.json``, ``sorties.tsv``) shows it."""
+
+    sortie: int
+    params: dict
+    visits: float
+    metrics: dict
+    plan_s: float
+    wait_s: float
+    shards: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"sortie": self.sortie, **self.params, "visits": self.visits,
+                **{k: self.metrics[k] for k in ("f1", "f2", "f3")}, "plan_s": self.plan_s,
+                "wait_s": self.wait_s, "shards": self.shards}
+
+
+def describe_params(p) -> str:
+    """One line for a log: ``v=.. D=.. k_hov=.. x_B=.. y_B=.. r_v=..``."""
+    m = p.to_mapping()
+    k = m["k_hov"]
+    ks = f"{k:.4g}" if isinstance(k, float) else "[" + ", ".join(f"{x:.3g}" for x in k) + "]"
+    return (f"v={m['v']:.4g} D={m['D']:.4g} k_hov={ks} x_B={m['x_B']:.4g} y_B={m['y_B']:.4g} "
+            f"r_v={m['r_v']}")
+
+
+class Experiment:
+    """One experiment of ``strategy.sortie_count`` sorties (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : field_world.scenario.Scenario
+        The field, swarm settings (``k_fly``, ``dt``, ``t_s``) and objective.
+    strategy : hive_supervisor.strategy.SortieStrategy
+        Plans each sortie and keeps the records.
+    transport : Transport
+        Sends broadcasts and status; set later with :meth:`attach` if it needs the engine.
+    experiment_id : str
+        Carried by every broadcast; only uploads echoing it count.
+    shard_count : int
+        ``K``, the shards that each fly their share of the robots.
+    robots : int, optional
+        ``N`` (default: the scenario's).
+    seed : int
+        The experiment seed carried by every broadcast (the shards' random streams).
+    sortie_timeout : float
+        Seconds from a broadcast until every upload must be in.
+    clock : callable
+        Monotonic seconds (default :func:`time.monotonic`).
+    logger : logging-like (``info``, ``warning``, ``error``), optional
+    on_sortie : callable(entry), optional
+        Called after each sortie is recorded with its entry
+        (:func:`hive_supervisor.results.sortie_entry`).
+    on_finish : callable(experiment), optional
+        Called once when the experiment ends (done or failed), before the final status
+        is published: where the result files are written.
+    """
+
+    def __init__(self, scenario, strategy, *, transport=None, experiment_id: str, shard_count: int = 1,
+                 robots: int | None = None, seed: int = 0, sortie_timeout: float = 120.0,
+                 clock=time.monotonic, logger=None, on_sortie=None, on_finish=None):
+        if int(shard_count) < 1:
+            raise ValueError(f"shard_count: must be >= 1, got {shard_count}")
+        if not float(sortie_timeout) > 0:
+            raise ValueError(f"sortie_timeout: must be > 0, got {sortie_timeout}")
+        self.scenario = scenario
+        self.strategy = strategy
+        self.transport = transport
+        self.experiment_id = str(experiment_id)
+        self.shard_count = int(shard_count)
+        self.robots = int(robots if robots is not None else scenario.swarm.robots)
+        self.seed = int(seed)
+        self.sortie_timeout = float(sortie_timeout)
+        self.sortie_count = strategy.sortie_count
+        self.clock = clock
+        self.log = logger or logging.getLogger("hive_supervisor.experiment")
+        self.on_sortie = on_sortie
+        self.on_finish = on_finish
+        layout = scenario.layout
+        self.collector = UploadCollector(experiment_id=self.experiment_id, nx=layout.nx, ny=layout.ny,
+                                         shard_count=self.shard_count, robot_count=self.robots)
+        self.phase = PLANNING
+        self.exit_code: int | None = None
+        self.message = ""
+        self.error: Exception | None = None  # an unexpected exception while planning, and its traceback
+        self.error_traceback = ""
+        self.sortie_log: list[SortieLogRow] = []
+        self.entries: list[dict] = []      # sortie_entry of every recorded sortie
+        self.rejections: list = []         # (field, reason) of every refused upload
+        self.lock = threading.Condition()  # guards the collector, phase and logs
+        self._stop = threading.Event()
+        self._deadline = None
+        self._t_broadcast = None
+        self._plan_s = 0.0
+        self._t0 = clock()
+        self._wall_t0 = time.perf_counter()
+
+    def attach(self, transport) -> None:
+        """Set the transport (for one that needs the engine to hand it uploads)."""
+        self.transport = transport
+
+    # ------------------------------------------------------------------ inputs
+    def offer_upload(self, upload) -> str:
+        """One upload arrived (any thread). Returns ``"accepted"`` or ``"duplicate"``;
+        raises :class:`hive_supervisor.uploads.UploadRejected` naming the field (and
+        changes nothing) for a bad, stale, foreign or premature upload."""
+        with self.lock:
+            try:
+                verdict = self.collector.offer(upload)
+            except UploadRejected as exc:
+                self.rejections.append((exc.field, exc.reason))
+                raise
+            if verdict != DUPLICATE:
+                self.lock.notify_all()
+            return verdict
+
+    def stop(self) -> None:
+        """Ask the engine to stop: it fails the experiment at its next step."""
+        self._stop.set()
+        with self.lock:
+            self.lock.notify_all()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def finished(self) -> bool:
+        return self.phase in (DONE, FAILED)
+
+    @property
+    def sortie_index(self) -> int:
+        """The sortie being planned or flown (``beta + 1`` once every sortie is done)."""
+        return self.strategy.sortie_index
+
+    def missing_shards(self) -> list:
+        with self.lock:
+            return self.collector.missing_shards()
+
+    def metrics_so_far(self):
+        """f1..f3 of the visits recorded so far, or None before the first upload."""
+        if not any(r.uploaded_visits is not None for r in self.strategy.records):
+            return None
+        return self.strategy.metrics_so_far()
+
+    def wall_time(self) -> float:
+        return time.perf_counter() - self._wall_t0
+
+    # ------------------------------------------------------------------ the sortie loop
+    def run(self, poll: float = 0.5) -> int:
+        """Drive the experiment to its end; returns the exit code (0 done, 1 failed)."""
+        while not self.finished:
+            try:
+                worked = self.step()
+            except Exception as exc:      # a bug or a planner error: fail loudly
+                self.error = exc
+                self.error_traceback = traceback.format_exc()
+                self._fail(f"{type(exc).__name__}: {exc}")
+                continue
+            if not worked:
+                with self.lock:
+                    if self.phase == WAITING and not self.collector.complete and not self._stop.is_set():
+                        left = self._deadline - self.clock()
+                        if left > 0:
+                            self.lock.wait(timeout=min(poll, left))
+        return self.exit_code
+
+    def step(self, now: float | None = None) -> bool:
+        """Do the next piece of work: plan and broadcast, record a complete sortie, or
+        fail on a deadline or a stop request. Returns False when there was nothing to
+        do (waiting for uploads, or finished). Never waits."""
+        if self.finished:
+            return False
+        if self.phase == PLANNING:
+            if self._stop.is_set():
+                self._fail(f"stopped before sortie {self.sortie_index}")
+            else:
+                self._plan_and_broadcast()
+            return True
+        now = self.clock() if now is None else now
+        with self.lock:
+            j = self.collector.sortie_index
+            missing = self.collector.missing_shards()
+            if missing:
+                got = sorted(self.collector.uploads())
+                if self._stop.is_set():
+                    reason = f"stopped while waiting for sortie {j} (missing shard(s) {missing})"
+                elif now >= self._deadline:
+                    reason = (f"sortie {j}: timed out after {self.sortie_timeout:g} s waiting for upload(s) from "
+                              f"shard(s) {', '.join(str(k) for k in missing)} of {self.shard_count} (received "
+                              f"from {got if got else 'none'})")
+                else:
+                    return False
+            else:
+                uploads = self.collector.uploads()
+                total = self.collector.close_sortie()
+                reason = None
+        if reason is not None:
+            self._fail(reason)
+        else:
+            self._record(j, total, uploads, now)
+        return True
+
+    # ------------------------------------------------------------------ pieces
+    def _status(self, state, message="", sortie_index=None):
+        j = self.sortie_index if sortie_index is None else sortie_index
+        status = Status(self.experiment_id, state, min(j, self.sortie_count), self.sortie_count,
+                        self.metrics_so_far(), message)
+        if self.transport is not None:
+            self.transport.publish_status(status)
+
+    def _plan_and_broadcast(self):
+        st = self.strategy
+        j = st.sortie_index
+        self._status("broadcast", f"planning sortie {j}")
+        t0 = time.perf_counter()
+        params = st.next_sortie()
+        self._plan_s = time.perf_counter() - t0
+        drift = st.records[j - 1].drift_estimate
+        self.log.info(f"sortie {j}/{self.sortie_count}: {describe_params(params)} (planned in {self._plan_s:.2f} s"
+                      + (f", drift estimate ({drift[0]:.2f}, {drift[1]:.2f}) ft/s" if drift else "") + ")")
+        sw = self.scenario.swarm
+        b = Broadcast.from_params(params, experiment_id=self.experiment_id, sortie_index=j,
+                                  sortie_count=self.sortie_count, robot_count=self.robots,
+                                  shard_count=self.shard_count, sortie_duration=sw.sortie_duration, time_step=sw.dt,
+                                  k_fly=sw.k_fly, seed=self.seed)
+        with self.lock:
+            self.collector.open_sortie(j, robot_count=self.robots)
+            self._t_broadcast = time.perf_counter()
+            self._deadline = self.clock() + self.sortie_timeout
+            self.phase = WAITING
+        self.transport.send_broadcast(b)
+        self._status("waiting", f"sortie {j} broadcast; waiting for {self.shard_count} shard(s)")
+
+    def _record(self, j, total, uploads, now):
+        st = self.strategy
+        wait_s = time.perf_counter() - self._t_broadcast
+        st.record_upload(j, total)
+        entry = sortie_entry(st, j, plan_wall_time=self._plan_s, micro_wall_time=wait_s)
+        m = entry["metrics_after"]
+        row = SortieLogRow(sortie=j, params=st.records[j - 1].params.to_mapping(), visits=float(total.sum()),
+                           metrics=m, plan_s=self._plan_s, wait_s=wait_s,
+                           shards={str(k): {"robots": u.robots_flown, "visits": float(np.sum(u.visits_per_cell)),
+                                            "wall_time": u.wall_time} for k, u in sorted(uploads.items())})
+        with self.lock:
+            self.entries.append(entry)
+            self.sortie_log.append(row)
+            self.phase = DONE if st.done else PLANNING
+        self.log.info(f"sortie {j}/{self.sortie_count} done: {total.sum():.0f} visits from {self.shard_count} "
+                      f"shard(s) in {wait_s:.2f} s; so far f1={m['f1']:.4f} f2={m['f2']:.4f} f3={m['f3']:.1f}")
+        if self.on_sortie is not None:
+            self.on_sortie(entry)
+        if st.done:
+            final = st.metrics_so_far()
+            self._finish(DONE, EXIT_OK, f"{self.sortie_count} sorties done: "
+                         + ", ".join(f"{k}={final[k]:.4g}" for k in ("f1", "f2", "f3")))
+
+    def _fail(self, message, code=EXIT_FAILED):
+        self.log.error(f"experiment {self.experiment_id!r} failed: {message}")
+        self._finish(FAILED, code, message)
+
+    def _finish(self, phase, code, message):
+        """End the experiment: ``on_finish(self)`` (the results writer) first, then the
+        final status, so that whoever sees ``done`` finds the result files on disk."""
+        with self.lock:
+            self.phase = phase
+            self.exit_code = code
+            self.message = message
+        if self.on_finish is not None:
+            try:
+                self.on_finish(self)
+            except Exception as exc:
+                self.log.error(f"could not write the results: {type(exc).__name__}: {exc}")
+                if phase == DONE:
+                    with self.lock:
+                        self.phase, self.exit_code = FAILED, EXIT_FAILED
+                        self.message = f"could not write the results: {exc}"
+        self._status(self.phase, self.message,
+                     sortie_index=self.sortie_count if self.phase == DONE else None)
+
+    # ------------------------------------------------------------------ results
+    def record(self, *, true_wind=None) -> dict:
+        """The run record (:func:`hive_supervisor.results.closed_loop_record`) of the
+        sorties recorded so far; ``true_wind`` only where the caller knows it."""
+        return closed_loop_record(self.strategy, list(self.entries), seed=self.seed, shard_count=self.shard_count,
+                                  robots=self.robots, true_wind=true_wind, wall_time=self.wall_time())
+
+    def run_log(self, *, status: str, extra: dict | None = None) -> dict:
+        """What ``ros_run.json`` holds: identity, settings, the per-sortie rows, the
+        refused uploads and the wall time."""
+        info = {
+            "experiment_id": self.experiment_id, "status": status, "message": self.message,
+            "scenario": self.scenario.name, "scenario_source": self.scenario.source,
+            "strategy": self.strategy.mode, "seed": self.seed, "shard_count": self.shard_count,
+            "robots": self.robots, "sortie_duration": self.scenario.swarm.sortie_duration,
+        }
+        info.update(extra or {})
+        with self.lock:
+            info["sorties"] = [r.as_dict() for r in self.sortie_log]
+            info["uploads_rejected"] = [list(r) for r in self.rejections]
+        info["wall_time"] = self.wall_time()
+        return info

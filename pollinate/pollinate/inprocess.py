@@ -1,0 +1,82 @@
+"""The experiment engine's in-process transport: the micro model flies every broadcast at once.
+
+:class:`InProcessSwarm` is the swarm of ``K`` simulator shards without ROS: given a
+broadcast it flies each share ``k`` exactly as ``swarm_sim_node`` shard ``k`` would
+(:class:`swarm_sim.shard.Shard`: the share's robots from the stream ``(seed, j, run 0,
+shard k)``, the scenario's wind, unknown to the hive) and hands the uploads straight
+to the engine. So :func:`run_closed_loop_in_process` and a run of the three node
+processes over DDS take the same decisions and record the same visits.
+"""
+
+from __future__ import annotations
+
+import uuid
+
+from hive_supervisor.experiment import Experiment
+from swarm_sim.shard import Shard
+
+
+class InProcessSwarm:
+    """A :class:`hive_supervisor.experiment.Transport`: ``K`` shards in this process."""
+
+    def __init__(self, scenario, shard_count: int = 1, *, wind=None, backend: str = "auto",
+                 boundary: str = "unbounded"):
+        wind = scenario.wind if wind is None else wind
+        self.wind = (0.0, 0.0) if wind is None else (float(wind[0]), float(wind[1]))
+        self.shards = [Shard(scenario.layout, shard_index=k, shard_count=int(shard_count), wind=self.wind,
+                             backend=backend, boundary=boundary) for k in range(int(shard_count))]
+        self.engine = None
+        self.statuses: list = []
+
+    def attach(self, engine) -> None:
+        self.engine = engine
+        engine.attach(self)
+
+    def send_broadcast(self, broadcast) -> None:
+        """Fly every share of ``broadcast`` and offer its upload to the engine."""
+        for shard in self.shards:
+            verdict, params = shard.decide(broadcast)
+            if verdict != "fly":                      # pragma: no cover - the engine never repeats a sortie
+                continue
+            self.engine.offer_upload(shard.fly(broadcast, params))
+
+    def publish_status(self, status) -> None:
+        self.statuses.append(status)
+
+
+def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robots=None, progress=None,
+                               micro_backend="auto") -> dict:
+    """Fly every sortie of ``strategy`` through the experiment engine, in process.
+
+    For each sortie ``j``: the engine plans ``p = strategy.next_sortie()``; the micro
+    model (wind of the scenario, unknown to the hive) flies each of the ``K`` shares of
+    the ``N`` robots; the engine records the shards' sum with ``strategy.record_upload``.
+
+    Returns the engine's run record (:func:`hive_supervisor.results.closed_loop_record`):
+    per sortie the parameters, the macro prediction, the upload, the drift estimate the
+    plan used, the planner's diagnostics and the metrics of the recorded visits so far;
+    and the final metrics, the true wind and the final drift estimate.
+    ``progress`` is an optional callable(message) (never affects results).
+    """
+    n = int(robots if robots is not None else (getattr(strategy.planner, "robots", None) or scenario.swarm.robots))
+    swarm = InProcessSwarm(scenario, shard_count, backend=micro_backend)
+
+    def report(entry):
+        if progress is None:
+            return
+        m = entry["metrics_after"]
+        drift = entry["drift_estimate"]
+        progress(f"sortie {entry['sortie']}/{strategy.sortie_count}: f1={m['f1']:.3f} f2={m['f2']:.3f} "
+                 f"f3={m['f3']:.0f}" + (f" drift_est=({drift[0]:.2f},{drift[1]:.2f})" if drift else "")
+                 + f" plan {entry['plan_wall_time']:.1f}s micro {entry['micro_wall_time']:.1f}s")
+
+    engine = Experiment(scenario, strategy, experiment_id=f"{scenario.name}-in-process-{uuid.uuid4().hex[:8]}",
+                        shard_count=shard_count, robots=n, seed=seed, sortie_timeout=float("inf"),
+                        on_sortie=report)
+    swarm.attach(engine)
+    code = engine.run()
+    if code != 0:
+        if engine.error is not None:
+            raise engine.error
+        raise RuntimeError(f"the in-process closed loop failed: {engine.message}")
+    return engine.record(true_wind=swarm.wind)

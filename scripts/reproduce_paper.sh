@@ -38,7 +38,7 @@ else
     export PYTHONPATH="$REPO/field_world:$REPO/bee_agent:$REPO/hive_supervisor:$REPO/swarm_sim${PYTHONPATH:+:$PYTHONPATH}"
     PY="${PYTHON:-python3}"
     [[ -x "$VENV/bin/python" ]] && PY="$VENV/bin/python"
-    POLLINATE=("$PY" -c 'import sys; from hive_supervisor.cli import main; sys.exit(main())')
+    POLLINATE=("$PY" -c 'import sys; from pollinate.cli import main; sys.exit(main())')
 fi
 
 "${POLLINATE[@]}" reproduce "${ARGS[@]}" --out "$OUT"

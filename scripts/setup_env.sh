@@ -188,6 +188,19 @@ else
     # setuptools' default editable finder.
     pip_q install --quiet --no-deps --no-build-isolation \
         --config-settings editable_mode=compat "${args[@]}"
+    # A console script that moved between packages (pollinate, once in hive_supervisor) can be
+    # removed by the old package's uninstall after the new one wrote it: reinstall any package
+    # whose console scripts are missing.
+    for p in "${PACKAGES[@]}"; do
+        for exe in $(sed -n "s/^ *'\([A-Za-z0-9_]*\) = .*:main',$/\1/p" "$REPO/$p/setup.py"); do
+            if [[ ! -x "$VENV/bin/$exe" ]]; then
+                log "packages: $exe missing from $VENV/bin; reinstalling $p"
+                pip_q install --quiet --no-deps --no-build-isolation \
+                    --config-settings editable_mode=compat -e "$REPO/$p"
+                break
+            fi
+        done
+    done
     stamp_set packages "$PKG_HASH"
     took
 fi

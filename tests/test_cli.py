@@ -16,7 +16,7 @@ import pytest
 
 from bee_agent.params import load_params_file
 from field_world.scenario import load_scenario
-from hive_supervisor.cli import main
+from pollinate.cli import main
 from swarm_sim.micro import MicroModel
 
 PARAMS_DIR = os.path.join(os.path.dirname(__file__), "..", "hive_supervisor", "hive_supervisor", "data", "params")

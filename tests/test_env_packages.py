@@ -12,7 +12,7 @@ import pytest
 import catkin_pkg.package as catkin_pkg_package  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-PY_PACKAGES = ["field_world", "bee_agent", "swarm_sim", "hive_supervisor"]
+PY_PACKAGES = ["field_world", "bee_agent", "swarm_sim", "hive_supervisor", "pollinate"]
 ALL_PACKAGES = ["bee_interfaces"] + PY_PACKAGES
 
 # Python import name -> rosdep key / ROS package name
@@ -23,7 +23,9 @@ ROSDEP_KEYS = {
     "matplotlib": "python3-matplotlib",
     "tqdm": "python3-tqdm",
     "numba": "python3-numba",
+    "llvmlite": "python3-numba",
     "rclpy": "rclpy",
+    "rcl_interfaces": "rcl_interfaces",
     "nav_msgs": "nav_msgs",
     "std_msgs": "std_msgs",
     "geometry_msgs": "geometry_msgs",
@@ -33,7 +35,26 @@ ROSDEP_KEYS = {
     "bee_agent": "bee_agent",
     "swarm_sim": "swarm_sim",
     "hive_supervisor": "hive_supervisor",
+    "pollinate": "pollinate",
 }
+# package.xml entries that no import stands for: what an ament_python package needs at run
+# time besides its imports (none today) -- kept explicit so that "exactly" stays checkable.
+DECLARED_WITHOUT_IMPORT = {pkg: set() for pkg in PY_PACKAGES}
+
+# The package graph (brief): field_world <- bee_agent <- {swarm_sim, hive_supervisor} <- pollinate.
+# A package may import those on its left only; bee_interfaces (messages) is for the nodes.
+ALLOWED_EDGES = {
+    "field_world": {"bee_interfaces"},
+    "bee_agent": {"field_world"},
+    "swarm_sim": {"field_world", "bee_agent", "bee_interfaces"},
+    "hive_supervisor": {"field_world", "bee_agent", "bee_interfaces"},
+    "pollinate": {"field_world", "bee_agent", "swarm_sim", "hive_supervisor", "bee_interfaces"},
+}
+# Within a package, only these modules touch ROS; nothing else imports them ("nodes depend on
+# the logic, never the reverse").
+ROS_MODULES = {"node", "ros_convert", "ros_runtime", "topics"}
+ROS_IMPORTS = {"rclpy", "bee_interfaces", "rcl_interfaces", "nav_msgs", "builtin_interfaces", "std_msgs",
+               "geometry_msgs"}
 OPTIONAL_EXCEPTIONS = {"ImportError", "ModuleNotFoundError", "Exception", "BaseException"}
 
 
@@ -159,11 +180,70 @@ def test_bee_interfaces_is_an_interface_package():
 
 
 @pytest.mark.parametrize("pkg", PY_PACKAGES)
-def test_imports_are_declared(pkg):
-    required, _optional = imports_of(pkg)
+def test_package_xml_lists_exactly_the_imports(pkg):
+    """Every import (required or optional) is declared, and every declared run dependency is
+    imported somewhere in the package."""
+    required, optional = imports_of(pkg)
+    unknown = {m for m in required | optional
+               if m not in ROSDEP_KEYS and m not in sys.stdlib_module_names and m != pkg}
+    assert not unknown, f"{pkg} imports {sorted(unknown)}: add them to ROSDEP_KEYS and package.xml"
     needed = {ROSDEP_KEYS[m] for m in required if m in ROSDEP_KEYS and m != pkg}
-    missing = needed - run_deps(pkg)
+    may = {ROSDEP_KEYS[m] for m in optional if m in ROSDEP_KEYS}
+    declared = run_deps(pkg)
+    missing = needed - declared
     assert not missing, f"{pkg}/package.xml lacks exec dependencies {sorted(missing)}"
+    unused = declared - needed - may - DECLARED_WITHOUT_IMPORT[pkg]
+    assert not unused, f"{pkg}/package.xml declares {sorted(unused)}, which its code never imports"
+
+
+def _module_imports(pkg):
+    """{module name: set of imported dotted names} for every module of ``pkg``."""
+    out = {}
+    root = REPO / pkg
+    for path in sorted((root / pkg).rglob("*.py")):
+        rel = path.relative_to(root).with_suffix("")
+        is_pkg = rel.name == "__init__"
+        module = ".".join(rel.parts[:-1] if is_pkg else rel.parts)
+        c = _ImportCollector(module, is_pkg)
+        c.visit(ast.parse(path.read_text(), filename=str(path)))
+        out[module] = c.required | c.optional
+    return out
+
+
+@pytest.mark.parametrize("pkg", PY_PACKAGES)
+def test_package_graph(pkg):
+    """No module imports a package against the graph field_world <- bee_agent <- {swarm_sim,
+    hive_supervisor} <- pollinate (swarm_sim and hive_supervisor never import each other)."""
+    ours = set(ALLOWED_EDGES)
+    bad = []
+    for module, names in _module_imports(pkg).items():
+        for name in names:
+            t = top(name)
+            if (t in ours or t == "bee_interfaces") and t != pkg and t not in ALLOWED_EDGES[pkg]:
+                bad.append(f"{module} imports {name}")
+    assert not bad, "imports against the package graph:\n" + "\n".join(bad)
+
+
+@pytest.mark.parametrize("pkg", PY_PACKAGES)
+def test_only_node_modules_touch_ros(pkg):
+    """The logic never imports ROS or a node module; only the ROS modules do."""
+    bad = []
+    for module, names in _module_imports(pkg).items():
+        leaf = module.split(".")[-1]
+        if leaf in ROS_MODULES:
+            continue
+        for name in names:
+            if top(name) in ROS_IMPORTS or name.split(".")[-1] in ("node", "ros_convert", "ros_runtime"):
+                bad.append(f"{module} imports {name}")
+    assert not bad, "ROS imports outside the node modules:\n" + "\n".join(bad)
+
+
+def test_graph_check_catches_a_forbidden_edge():
+    """The graph test's scan sees an edge hidden in a function (as an offline tool would be)."""
+    tree = ast.parse("def f():\n    from swarm_sim.micro import MicroModel\n")
+    c = _ImportCollector("hive_supervisor.x")
+    c.visit(tree)
+    assert "swarm_sim.micro" in c.required and "swarm_sim" not in ALLOWED_EDGES["hive_supervisor"]
 
 
 def test_import_scan_treats_guarded_imports_as_optional():
@@ -196,7 +276,8 @@ EXECUTABLES = {
     "field_world": ["field_world_node"],
     "bee_agent": [],
     "swarm_sim": ["swarm_sim_node"],
-    "hive_supervisor": ["hive_supervisor_node", "pollinate"],
+    "hive_supervisor": ["hive_supervisor_node"],
+    "pollinate": ["pollinate"],
 }
 
 

@@ -14,7 +14,8 @@ import pytest
 from bee_agent.controller import FLYING, HOVERING, LOST, hover_probability_per_cell
 from bee_agent.params import SortieParams, load_params_file
 from field_world.scenario import load_scenario, scenario_from_mapping
-from swarm_sim.micro import HAVE_NUMBA, MicroModel, make_rng, shard_share, sortie_seed_sequence
+from bee_agent.shares import shard_share
+from swarm_sim.micro import HAVE_NUMBA, MicroModel, make_rng, sortie_seed_sequence
 
 PARAMS_DIR = os.path.join(os.path.dirname(__file__), "..", "hive_supervisor", "hive_supervisor", "data", "params")
 TABLE2 = load_params_file(os.path.join(PARAMS_DIR, "paper-table-2.yaml"))

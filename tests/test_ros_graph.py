@@ -1,6 +1,6 @@
 """ROS 2 graph tests in one process: the three nodes in one executor (own Context and
 domain id each) run a small closed-loop experiment to completion, and give exactly the
-answer of the in-process closed loop (hive_supervisor.offline)."""
+answer of the in-process closed loop (pollinate.inprocess)."""
 
 import json
 import os
@@ -55,7 +55,7 @@ def destroy(ex, nodes):
 
 def test_closed_loop_over_dds_equals_in_process(ros_context, tmp_path):
     from field_world.scenario import load_scenario
-    from hive_supervisor.offline import run_closed_loop_in_process
+    from pollinate.inprocess import run_closed_loop_in_process
     from hive_supervisor.planning import build_strategy
     from swarm_sim.micro import MicroModel
 
@@ -74,12 +74,12 @@ def test_closed_loop_over_dds_equals_in_process(ros_context, tmp_path):
         assert hive.exit_code == 0
         spin_until(ex, lambda: status and status[-1].state == "done", 5)
         assert status[-1].state == "done" and status[-1].sortie_index == 2 and status[-1].sortie_count == 2
-        node_records = hive.strategy.records
-        node_metrics = hive.strategy.metrics_so_far()
+        node_records = hive.engine.strategy.records
+        node_metrics = hive.engine.strategy.metrics_so_far()
         hive_result = hive.result
         assert status[-1].f1 == pytest.approx(node_metrics["f1"])
         shard_uploads = {k: list(nodes[f"swarm_{k}"].flown) for k in range(2)}
-        assert hive.rejections == []
+        assert hive.engine.rejections == []
     finally:
         ex.remove_node(watcher)
         watcher.destroy_node()
@@ -156,39 +156,57 @@ def test_field_world_serves_layout_and_latched_topics(ros_context, tmp_path):
 
 
 def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
-    """A long sortie runs in the shard's worker thread: the executor still serves
-    callbacks (a timer here, parameter services likewise) while it computes."""
+    """A sortie runs in the shard's worker thread: while it is in flight (held there by an
+    event, so its length does not matter) the executor still serves callbacks: a timer
+    and a parameter service call."""
+    import threading
+
     import rclpy
     from bee_interfaces.msg import SortieBroadcast, VisitUpload
+    from rcl_interfaces.srv import GetParameters
 
     from bee_agent.params import SortieParams
     from bee_agent.broadcast import Broadcast
     from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
     from hive_supervisor.ros_convert import broadcast_to_msg
 
-    ex, nodes = make_graph(ros_context, tmp_path, shards=1, hive=False, swarm_backend="numpy")
+    ex, nodes = make_graph(ros_context, tmp_path, shards=1, hive=False)
     swarm = nodes["swarm_0"]
     probe = rclpy.create_node("probe", context=ros_context)
     ticks, uploads = [], []
     probe.create_timer(0.01, lambda: ticks.append(time.monotonic()))
     pub = probe.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
     probe.create_subscription(VisitUpload, UPLOAD_TOPIC, uploads.append, UPLOAD_QOS)
+    params_client = probe.create_client(GetParameters, f"/{swarm.get_name()}/get_parameters")
     ex.add_node(probe)
+    in_flight, release = threading.Event(), threading.Event()
     try:
-        assert spin_until(ex, lambda: swarm.layout is not None, 10)
+        assert spin_until(ex, lambda: swarm.shard is not None, 10)
+        fly = swarm.shard.fly
+
+        def held_fly(b, p):            # the real flight, held in the worker until released
+            in_flight.set()
+            assert release.wait(30), "never released"
+            return fly(b, p)
+
+        swarm.shard.fly = held_fly
         p = SortieParams(5.0, 3.0, [0.5] * 3, -10.0, 20.0, 2)
-        b = Broadcast.from_params(p, experiment_id="busy", sortie_index=1, sortie_count=1, robot_count=6000,
-                                  shard_count=1, sortie_duration=150.0, time_step=0.05, k_fly=0.2, seed=1)
+        b = Broadcast.from_params(p, experiment_id="busy", sortie_index=1, sortie_count=1, robot_count=300,
+                                  shard_count=1, sortie_duration=10.0, time_step=0.05, k_fly=0.2, seed=1)
         pub.publish(broadcast_to_msg(b))
-        assert spin_until(ex, lambda: swarm.busy, 10)
-        t_busy = time.monotonic()
+        assert spin_until(ex, in_flight.is_set, 10), "the sortie did not start"
         n0 = len(ticks)
-        assert spin_until(ex, lambda: uploads, 60)
-        busy_for = time.monotonic() - t_busy
-        during = len(ticks) - n0
-        assert busy_for > 0.3, f"the sortie was too short to tell ({busy_for:.2f} s)"
-        assert during >= 5, f"only {during} timer callbacks in {busy_for:.2f} s of sortie"
+        assert spin_until(ex, params_client.service_is_ready, 10)
+        fut = params_client.call_async(GetParameters.Request(names=["wind_x"]))
+        assert spin_until(ex, fut.done, 10), "no parameter answer while the sortie is in flight"
+        assert fut.result().values[0].double_value == 1.0
+        assert spin_until(ex, lambda: len(ticks) - n0 >= 5, 10), "the timer stalled during the sortie"
+        assert swarm.busy and not uploads
+        release.set()
+        assert spin_until(ex, lambda: uploads, 30)
+        assert not swarm.busy
     finally:
+        release.set()
         ex.remove_node(probe)
         probe.destroy_node()
         destroy(ex, nodes)

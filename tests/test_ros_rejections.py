@@ -1,6 +1,10 @@
 """Inbound validation over real rclpy graphs: a bad upload (to the hive) or broadcast (to a
 swarm shard) is rejected with a warning naming the field and changes no state; a
-duplicate upload is idempotent; a duplicate or stale broadcast is ignored."""
+duplicate upload is idempotent; a duplicate or stale broadcast is ignored.
+
+Each test stands alone (``pytest path::test`` passes). A negative check never sleeps: it
+waits for the rejection (or a later sentinel message on the same topic, which arrives
+after the one under test) and then compares the state."""
 
 import os
 from dataclasses import replace
@@ -14,10 +18,6 @@ pytestmark = pytest.mark.ros
 
 SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
 NX, NY, M = 15, 10, 150
-
-
-def spin_for(executor, seconds):
-    spin_until(executor, lambda: False, seconds)
 
 
 # ======================================================================== hive side
@@ -51,21 +51,32 @@ class HiveGraph:
     def experiment_id(self):
         return self.broadcasts[-1].experiment_id
 
+    @property
+    def engine(self):
+        return self.hive.engine
+
     def upload(self, *, sortie=1, shard=0, visits=None, **fields):
-        from swarm_sim.ros_convert import upload_msg
+        from bee_agent.upload import Upload
+        from swarm_sim.ros_convert import upload_to_msg
 
         v = np.full(M, float(shard + 1)) if visits is None else visits
         kw = dict(experiment_id=self.experiment_id(), sortie_index=sortie, shard_index=shard, shard_count=2,
-                  robots_flown=150, nx=NX, ny=NY, visits=v, simulated_time=20.0, wall_time=0.01)
+                  robots_flown=150, nx=NX, ny=NY, visits_per_cell=v, simulated_time=20.0, wall_time=0.01)
         kw.update(fields)
-        return upload_msg(**kw)
+        return upload_to_msg(Upload(**kw))
 
     def state(self):
-        c = self.hive.collector
-        with self.hive._cond:
+        e = self.engine
+        with e.lock:
+            c = e.collector
             return (c.sortie_index, tuple(c.missing_shards()),
                     {k: u.visits_per_cell.tobytes() for k, u in c.uploads().items()},
-                    len(self.hive.strategy.records), self.hive.strategy.sortie_index)
+                    len(e.strategy.records), e.strategy.sortie_index)
+
+    def wait_for_sortie(self, j, timeout=60):
+        """Spin until sortie ``j`` is broadcast and open for uploads."""
+        return spin_until(self.ex, lambda: self.broadcasts and self.broadcasts[-1].sortie_index == j
+                          and self.engine is not None and self.engine.collector.sortie_index == j, timeout)
 
     def close(self):
         self.hive.stop()
@@ -78,8 +89,18 @@ class HiveGraph:
 
 @pytest.fixture(scope="module")
 def hive_graph(tmp_path_factory):
+    """A hive waiting for the uploads of sortie 1; the tests that use it leave sortie 1 open."""
     g = HiveGraph(tmp_path_factory.mktemp("hive_rejections"))
-    assert spin_until(g.ex, lambda: g.broadcasts and g.hive.collector is not None, 60), "no broadcast of sortie 1"
+    assert g.wait_for_sortie(1), "no broadcast of sortie 1"
+    yield g
+    g.close()
+
+
+@pytest.fixture
+def fresh_hive_graph(tmp_path):
+    """A hive of its own, waiting for the uploads of sortie 1 (for tests that move it on)."""
+    g = HiveGraph(tmp_path)
+    assert g.wait_for_sortie(1), "no broadcast of sortie 1"
     yield g
     g.close()
 
@@ -114,59 +135,67 @@ BAD_UPLOADS = [
 def test_bad_upload_rejected_state_unchanged(hive_graph, field, bad):
     g = hive_graph
     before = g.state()
-    n = len(g.hive.rejections)
+    n = len(g.engine.rejections)
     kw = dict(bad)
     if isinstance(kw.get("visits"), str):
         kw["visits"] = _bad_visits(kw["visits"])
     g.pub.publish(g.upload(**kw))
-    assert spin_until(g.ex, lambda: len(g.hive.rejections) > n, 10), "no rejection logged"
-    assert g.hive.rejections[-1][0] == field, g.hive.rejections[-1]
-    spin_for(g.ex, 0.05)
+    assert spin_until(g.ex, lambda: len(g.engine.rejections) > n, 10), "no rejection logged"
+    assert g.engine.rejections[-1][0] == field, g.engine.rejections[-1]
     assert g.state() == before
 
 
 def test_good_upload_then_identical_duplicate_is_idempotent(hive_graph):
     g = hive_graph
-    g.pub.publish(g.upload(shard=0))
-    assert spin_until(g.ex, lambda: g.hive.collector.missing_shards() == [1], 10)
+    c = g.engine.collector
+    if 0 not in c.uploads():
+        g.pub.publish(g.upload(shard=0))
+        assert spin_until(g.ex, lambda: c.missing_shards() == [1], 10)
     before = g.state()
-    dups = g.hive.collector.duplicates
+    dups = c.duplicates
     g.pub.publish(g.upload(shard=0, wall_time=9.0))                       # a resend (timing differs)
-    assert spin_until(g.ex, lambda: g.hive.collector.duplicates > dups, 10)
+    assert spin_until(g.ex, lambda: c.duplicates > dups, 10)
     assert g.state() == before
-    n = len(g.hive.rejections)
+    n = len(g.engine.rejections)
     g.pub.publish(g.upload(shard=0, visits=np.zeros(M)))                 # same shard, other data
-    assert spin_until(g.ex, lambda: len(g.hive.rejections) > n, 10)
-    assert g.hive.rejections[-1][0] == "shard_index"
+    assert spin_until(g.ex, lambda: len(g.engine.rejections) > n, 10)
+    assert g.engine.rejections[-1][0] == "shard_index"
     assert g.state() == before
 
 
-def test_stale_upload_after_the_sortie_closed(hive_graph):
-    g = hive_graph
+def test_stale_upload_after_the_sortie_closed(fresh_hive_graph):
+    g = fresh_hive_graph
+    g.pub.publish(g.upload(shard=0))
     g.pub.publish(g.upload(shard=1))
-    assert spin_until(g.ex, lambda: len(g.broadcasts) >= 2 and g.broadcasts[-1].sortie_index == 2, 60)
-    assert spin_until(g.ex, lambda: g.hive.collector.sortie_index == 2, 10)
-    np.testing.assert_array_equal(g.hive.strategy.records[0].uploaded_visits, np.full(M, 1.0) + np.full(M, 2.0))
+    assert g.wait_for_sortie(2), "sortie 2 was not broadcast"
+    np.testing.assert_array_equal(g.engine.strategy.records[0].uploaded_visits, np.full(M, 1.0) + np.full(M, 2.0))
     before = g.state()
-    n = len(g.hive.rejections)
+    n = len(g.engine.rejections)
     g.pub.publish(g.upload(sortie=1, shard=1, visits=np.full(M, 5.0)))   # stale, different
-    assert spin_until(g.ex, lambda: len(g.hive.rejections) > n, 10)
-    assert g.hive.rejections[-1][0] == "sortie_index" and "stale" in g.hive.rejections[-1][1]
-    dups = g.hive.collector.duplicates
+    assert spin_until(g.ex, lambda: len(g.engine.rejections) > n, 10)
+    assert g.engine.rejections[-1][0] == "sortie_index" and "stale" in g.engine.rejections[-1][1]
+    dups = g.engine.collector.duplicates
     g.pub.publish(g.upload(sortie=1, shard=1))                           # late identical re-delivery
-    assert spin_until(g.ex, lambda: g.hive.collector.duplicates > dups, 10)
+    assert spin_until(g.ex, lambda: g.engine.collector.duplicates > dups, 10)
     assert g.state() == before
 
 
-def test_experiment_completes_with_only_the_good_uploads(hive_graph):
-    g = hive_graph
+def test_experiment_completes_with_only_the_good_uploads(fresh_hive_graph):
+    g = fresh_hive_graph
+    g.pub.publish(g.upload(shard=0, visits=np.full(M, 1.0)))
+    g.pub.publish(g.upload(shard=1, visits=np.full(M, -1.0)))            # refused: negative
+    g.pub.publish(g.upload(shard=1, robots_flown=3))                     # refused: not the share
+    g.pub.publish(g.upload(shard=1, visits=np.full(M, 2.0)))
+    assert g.wait_for_sortie(2), "sortie 2 was not broadcast"
     g.pub.publish(g.upload(sortie=2, shard=0, visits=np.full(M, 3.0)))
+    g.pub.publish(g.upload(sortie=2, shard=1, experiment_id="intruder"))  # refused: foreign
     g.pub.publish(g.upload(sortie=2, shard=1, visits=np.full(M, 4.0)))
     assert spin_until(g.ex, g.hive.finished.is_set, 30)
     assert g.hive.exit_code == 0
-    recs = g.hive.strategy.records
+    recs = g.engine.strategy.records
     np.testing.assert_array_equal(recs[0].uploaded_visits, np.full(M, 3.0))
     np.testing.assert_array_equal(recs[1].uploaded_visits, np.full(M, 7.0))
+    assert [r[0] for r in g.engine.rejections] == ["visits_per_cell", "robots_flown", "experiment_id"]
 
 
 # ======================================================================== swarm side
@@ -205,7 +234,7 @@ class SwarmGraph:
         return broadcast_to_msg(replace(b, **kw))
 
     def state(self):
-        t = self.swarm.tracker
+        t = self.swarm.shard.tracker
         return (t.experiment_id, t.last_sortie, len(self.swarm.flown), len(self.uploads))
 
     def close(self):
@@ -219,8 +248,8 @@ class SwarmGraph:
 @pytest.fixture(scope="module")
 def swarm_graph():
     g = SwarmGraph()
-    assert spin_until(g.ex, lambda: g.swarm.tracker is not None, 20), "the shard got no layout"
-    spin_for(g.ex, 0.2)
+    assert spin_until(g.ex, lambda: g.swarm.shard is not None, 20), "the shard got no layout"
+    assert spin_until(g.ex, lambda: g.pub.get_subscription_count() > 0, 10), "the shard does not listen"
     yield g
     g.close()
 
@@ -250,32 +279,36 @@ def test_bad_broadcast_rejected_state_unchanged(swarm_graph, field, change):
     g.pub.publish(g.broadcast(**change))
     assert spin_until(g.ex, lambda: len(g.swarm.rejected) > n, 10), "no rejection logged"
     assert g.swarm.rejected[-1][0] == field, g.swarm.rejected[-1]
-    spin_for(g.ex, 0.1)
-    assert g.state() == before and not g.swarm.busy
+    assert g.state() == before and not g.swarm.busy      # a sortie to fly would have been queued by now
 
 
-def test_broadcast_sequence_unknown_experiment_duplicate_stale(swarm_graph):
-    g = swarm_graph
-    g.pub.publish(g.broadcast())                                        # expA sortie 1: flown
-    assert spin_until(g.ex, lambda: len(g.uploads) == 1, 20)
-    assert g.uploads[0].sortie_index == 1 and g.uploads[0].robots_flown == 150
-    before = g.state()
-    n = len(g.swarm.rejected)
-    g.pub.publish(g.broadcast(experiment_id="expB", sortie_index=2))    # unknown experiment
-    assert spin_until(g.ex, lambda: len(g.swarm.rejected) > n, 10)
-    assert g.swarm.rejected[-1][0] == "experiment_id"
-    m = len(g.swarm.ignored)
-    g.pub.publish(g.broadcast())                                        # duplicate of sortie 1
-    assert spin_until(g.ex, lambda: len(g.swarm.ignored) > m, 10)
-    assert "duplicate" in g.swarm.ignored[-1]
-    spin_for(g.ex, 0.2)
-    assert g.state() == before
-    g.pub.publish(g.broadcast(sortie_index=2))                          # sortie 2: flown
-    assert spin_until(g.ex, lambda: len(g.uploads) == 2, 20)
-    before = g.state()
-    m = len(g.swarm.ignored)
-    g.pub.publish(g.broadcast(sortie_index=1, speed=2.0))               # stale
-    assert spin_until(g.ex, lambda: len(g.swarm.ignored) > m, 10)
-    assert "stale" in g.swarm.ignored[-1]
-    spin_for(g.ex, 0.2)
-    assert g.state() == before
+def test_broadcast_sequence_unknown_experiment_duplicate_stale():
+    g = SwarmGraph()
+    try:
+        assert spin_until(g.ex, lambda: g.swarm.shard is not None, 20), "the shard got no layout"
+        assert spin_until(g.ex, lambda: g.pub.get_subscription_count() > 0, 10), "the shard does not listen"
+        g.pub.publish(g.broadcast())                                        # expA sortie 1: flown
+        assert spin_until(g.ex, lambda: len(g.uploads) == 1, 20)
+        assert g.uploads[0].sortie_index == 1 and g.uploads[0].robots_flown == 150
+        before = g.state()
+        n = len(g.swarm.rejected)
+        g.pub.publish(g.broadcast(experiment_id="expB", sortie_index=2))    # unknown experiment
+        assert spin_until(g.ex, lambda: len(g.swarm.rejected) > n, 10)
+        assert g.swarm.rejected[-1][0] == "experiment_id"
+        m = len(g.swarm.ignored)
+        g.pub.publish(g.broadcast())                                        # duplicate of sortie 1
+        assert spin_until(g.ex, lambda: len(g.swarm.ignored) > m, 10)
+        assert "duplicate" in g.swarm.ignored[-1]
+        assert g.state() == before
+        g.pub.publish(g.broadcast(sortie_index=2))                          # sortie 2: flown (the sentinel)
+        assert spin_until(g.ex, lambda: len(g.uploads) == 2, 20)
+        m = len(g.swarm.ignored)
+        g.pub.publish(g.broadcast(sortie_index=1, speed=2.0))               # stale
+        assert spin_until(g.ex, lambda: len(g.swarm.ignored) > m, 10)
+        assert "stale" in g.swarm.ignored[-1]
+        g.pub.publish(g.broadcast(sortie_index=3))                          # sortie 3: flown (the sentinel)
+        assert spin_until(g.ex, lambda: len(g.uploads) == 3, 20)
+        assert [u.sortie_index for u in g.uploads] == [1, 2, 3]             # nothing else was flown
+        assert [j for j, _ in g.swarm.flown] == [1, 2, 3]
+    finally:
+        g.close()

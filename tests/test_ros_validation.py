@@ -10,7 +10,9 @@ import pytest
 
 from bee_agent.params import SortieParams
 from field_world.scenario import load_scenario
-from hive_supervisor.uploads import ACCEPTED, DUPLICATE, Upload, UploadCollector, UploadRejected, shard_share
+from bee_agent.shares import shard_share
+from bee_agent.upload import Upload
+from hive_supervisor.uploads import ACCEPTED, DUPLICATE, UploadCollector, UploadRejected
 from bee_agent.broadcast import FLY, IGNORE, Broadcast, BroadcastRejected, BroadcastTracker, validate_broadcast
 
 SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
@@ -47,14 +49,6 @@ def test_collect_two_shards_and_total(layout):
     assert c.complete
     np.testing.assert_array_equal(c.total(), 3 * np.ones(layout.num_cells))
     np.testing.assert_array_equal(c.close_sortie(), 3 * np.ones(layout.num_cells))
-
-
-def test_shard_share_matches_micro():
-    from swarm_sim.micro import shard_share as micro_share
-    for n in (1, 7, 300, 3001):
-        for kk in (1, 2, 3, 8):
-            assert [shard_share(n, k, kk) for k in range(kk)] == [micro_share(n, k, kk) for k in range(kk)]
-            assert sum(shard_share(n, k, kk) for k in range(kk)) == n
 
 
 def _state(c):

@@ -146,7 +146,7 @@ def test_with_overrides_keeps_validation():
 
 # ---- parameter files ---------------------------------------------------------------
 def test_paper_tables_load():
-    from hive_supervisor.cli.common import resolve_params
+    from pollinate.cli.common import resolve_params
 
     t2, t3, t4 = (resolve_params(f"paper-table-{k}") for k in (2, 3, 4))
     assert len(t2) == 3 and len(t3) == 3 and len(t4) == 5

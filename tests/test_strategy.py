@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from field_world.scenario import scenario_from_mapping
-from hive_supervisor.offline import run_closed_loop_in_process
+from pollinate.inprocess import run_closed_loop_in_process
 from hive_supervisor.optimize import OPTIMIZERS as OPT_FROM_OPTIMIZE
 from hive_supervisor.planning import OPTIMIZERS, build_strategy
 from hive_supervisor.strategy import SortieStrategy, UploadError
@@ -152,7 +152,7 @@ def test_cli_optimize_closed_loop_writes_loadable_outputs(tmp_path):
     import json
 
     from bee_agent.params import load_params_file
-    from hive_supervisor.cli import main
+    from pollinate.cli import main
 
     scen = _write_scenario(tmp_path)
     out = tmp_path / "out"
@@ -176,7 +176,7 @@ def test_cli_optimize_closed_loop_writes_loadable_outputs(tmp_path):
 def test_cli_optimize_open_loop_and_target_margin(tmp_path):
     import json
 
-    from hive_supervisor.cli import main
+    from pollinate.cli import main
 
     scen = _write_scenario(tmp_path, strategy="open", wind=None)
     out = tmp_path / "open"

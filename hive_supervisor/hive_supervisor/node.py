@@ -74,6 +74,8 @@ class HiveSupervisorNode(Node):
         self.exit_code = None
         self.finished = threading.Event()
         self.early_rejections: list = []  # uploads refused before the experiment began
+        self._driver = None
+        self._closing = False
         self.broadcast_pub = self.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
         self.status_pub = self.create_publisher(HiveStatus, STATUS_TOPIC, STATUS_QOS)
         self.create_subscription(VisitUpload, UPLOAD_TOPIC, self._on_upload, UPLOAD_QOS)
@@ -89,10 +91,12 @@ class HiveSupervisorNode(Node):
 
     # ------------------------------------------------------------ the transport
     def send_broadcast(self, broadcast):
-        self.broadcast_pub.publish(broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg()))
+        if not self._closing:
+            self.broadcast_pub.publish(broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg()))
 
     def publish_status(self, status: Status):
-        self.status_pub.publish(status_msg(status))
+        if not self._closing:
+            self.status_pub.publish(status_msg(status))
 
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
@@ -132,7 +136,8 @@ class HiveSupervisorNode(Node):
                                  shard_count=cfg["shard_count"], seed=cfg["seed"],
                                  sortie_timeout=cfg["sortie_timeout"], logger=self.get_logger(),
                                  on_finish=self._write_results)
-        threading.Thread(target=self._drive, name="hive-driver", daemon=True).start()
+        self._driver = threading.Thread(target=self._drive, name="hive-driver", daemon=True)
+        self._driver.start()
 
     def _drive(self):
         code = self.engine.run()
@@ -168,6 +173,13 @@ class HiveSupervisorNode(Node):
         """Ask the experiment to stop (SIGINT, test tear-down)."""
         if self.engine is not None:
             self.engine.stop()
+
+    def destroy_node(self):
+        self._closing = True              # a driver thread still planning publishes nothing more
+        self.stop()
+        if self._driver is not None:
+            self._driver.join(timeout=2.0)
+        return super().destroy_node()
 
 
 def main(args=None) -> int:

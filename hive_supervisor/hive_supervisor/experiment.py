@@ -192,6 +192,9 @@ class Experiment:
         changes nothing) for a bad, stale, foreign or premature upload."""
         with self.lock:
             try:
+                if self.finished:
+                    raise UploadRejected("sortie_index", f"the experiment has ended ({self.phase}); sortie "
+                                                         f"{upload.sortie_index} is no longer collected")
                 verdict = self.collector.offer(upload)
             except UploadRejected as exc:
                 self.rejections.append((exc.field, exc.reason))

@@ -71,8 +71,12 @@ def params_from_continuous(x, switch_row: int, num_rows: int) -> SortieParams:
 # kernels
 # ------------------------------------------------------------------------------------
 def _forward_store_py(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None):
+    """Euler recursion of :meth:`MacroModel.euler_coefficients` from ``(fly0, 0)``: fills
+    ``F[n]`` with the flying populations for n = 0..n_steps-1 (``F`` is allocated unless a
+    buffer of shape (n_steps, ny+2, nx+2) is given); returns ``(F, sum_n F[n])``."""
     ny2, nx2 = a.shape
-    F = np.empty((n_steps, ny2, nx2))
+    if F is None or F.shape != (n_steps, ny2, nx2):
+        F = np.empty((n_steps, ny2, nx2))
     f = fly0.copy()
     h = np.zeros_like(f)
     acc = np.zeros_like(f)
@@ -227,8 +231,8 @@ class SortieAdjoint:
         st = m.stencil(p)
         nsub = m.substeps(p)
         dt = m.dt / nsub
-        n_steps = m._n_steps_sortie * nsub
-        coeffs = m._euler_coeffs(st, dt)
+        n_steps = m.steps_per_sortie * nsub
+        coeffs = m.euler_coefficients(st, dt)
         fly0 = np.pad(m.initial_fly(self.n_robots).reshape(m.ny, m.nx), 1)
         return p, st, dt, n_steps, coeffs, fly0
 
@@ -240,7 +244,7 @@ class SortieAdjoint:
         F, acc = fwd(*coeffs, fly0, n_steps)
         m = self.model
         acc = np.ascontiguousarray(acc[1:-1, 1:-1]).reshape(-1)
-        return m._aggregate(dt * st.k_hov * acc)
+        return m.aggregate(dt * st.k_hov * acc)
 
     def _dstencil(self, p: SortieParams):
         """Central-difference derivatives of the rate build wrt the continuous params:
@@ -270,7 +274,7 @@ class SortieAdjoint:
         buf = self._pool.pop() if self._pool else None
         F, acc_pad = fwd(*coeffs, fly0, n_steps, buf)
         acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
-        visits = m._aggregate(dt * st.k_hov * acc)
+        visits = m.aggregate(dt * st.k_hov * acc)
         return visits, (p, st, dt, coeffs, F, acc)
 
     def backward(self, state, dL_dV) -> np.ndarray:
@@ -282,7 +286,7 @@ class SortieAdjoint:
         p, st, dt, coeffs, F, acc = state
         a, cW, cE, cS, cN, kf, kh = coeffs
         g = np.asarray(dL_dV, dtype=float).reshape(-1)
-        g_int = g[m._parent] if m.refine > 1 else g
+        g_int = m.grid.to_internal(g)
         g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
         P = bwd(a, cW, cE, cS, cN, kf, kh, F, np.ascontiguousarray(kh * g_pad))
         if len(self._pool) < 8:

@@ -1,7 +1,7 @@
 """Optional numba kernels for the explicit-Euler macro-continuous model (eq. 13).
 
-Imported only by :mod:`hive_supervisor.macro` when ``backend`` is ``"numba"`` or
-``"auto"`` and numba is importable. The kernels advance, ``n_steps`` times, the
+Imported only by :mod:`hive_supervisor.macro.integrators` when ``backend`` is
+``"numba"`` or ``"auto"`` and numba is importable. The kernels advance, ``n_steps`` times, the
 Euler recursion of the flying/hovering part of eq. (12) on the structured grid,
 padded with one ghost cell on each side (ghost populations stay zero)::
 

@@ -1,0 +1,182 @@
+"""Time integration of the macro-continuous model (eqs. 13-14).
+
+Integrators (:data:`INTEGRATORS`): ``"euler"`` (explicit Euler of eq. 13 at step
+``dt``, ``round(t_s/dt)`` steps, the paper's integrator, Section IV) and ``"expm"``
+(``mu(t) = exp(K t) mu(0)``, eq. 14, by ``scipy.sparse.linalg.expm_multiply``).
+Backends for Euler (:data:`BACKENDS`): ``"numpy"`` (scipy.sparse matrix-vector
+products with the step matrix :func:`euler_step_matrix`), ``"numba"`` (compiled
+5-point stencil kernels of :mod:`hive_supervisor.macro._kernels` on the
+coefficients of :func:`euler_coefficients`) and ``"auto"`` (numba if importable);
+both give the same numbers to ~1e-12 relative. Batches
+(:func:`run_euler_numba_batch`) run in chunks of 16 parameter sets per compiled
+call, on ``threads`` threads.
+
+Visits never feed back into the flying/hovering dynamics, so they are obtained by
+quadrature: with explicit Euler at step ``dt``
+``V_{n+1} = V_n + dt k_hov fly_n``, which is exactly the Euler step of the full
+3M system. Losses across the boundary (eq. 4) are accumulated the same way. The
+Euler functions therefore return ``acc = sum_{n<N} fly_n``; visits are
+``dt k_hov acc`` and the loss ``dt loss . acc``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import expm_multiply
+
+INTEGRATORS = ("euler", "expm")
+BACKENDS = ("auto", "numpy", "numba")
+
+
+def numba_available() -> bool:
+    """True when the numba kernels import (and compile) in this environment."""
+    try:
+        from . import _kernels  # noqa: F401
+    except Exception:  # pragma: no cover - depends on the environment
+        return False
+    return True
+
+
+def positivity_substeps(stencil, dt: float) -> int:
+    """Smallest count of Euler sub-steps per ``dt`` keeping ``dt_sub (sum of out rates +
+    k_hov) <= 1`` in every cell (then, with non-negative rates, populations stay >= 0)."""
+    rmax = float(np.max(stencil.rates.sum(axis=0) + stencil.loss + stencil.k_hov))
+    return max(1, int(math.ceil(dt * rmax / 0.999)))
+
+
+def euler_coefficients(grid, stencil, k_fly: float, dt: float) -> tuple:
+    """dt-scaled coefficients of one explicit-Euler step of eq. (13) (fly | hover part of
+    eq. 12) on the padded ``(ny+2, nx+2)`` grid: ``(a, cW, cE, cS, cN, kf, kh)`` with
+
+    ``fly'[c] = a fly[c] + cW fly[W] + cE fly[E] + cS fly[S] + cN fly[N] + kf hov[c]``,
+    ``hov'[c] = (1 - kf) hov[c] + kh fly[c]``,
+
+    ``a = 1 - dt (sum of outgoing rates + loss + k_hov)``, ``cW[c] = dt k_{W->c}`` (the
+    rate of the west neighbour into ``c``) and so on, ``kf = dt k_fly`` on flower cells
+    (eq. 9) and ``kh = dt k_hov`` (eq. 8). The ghost border is zero. These are the
+    inputs of the numba kernels and of :class:`hive_supervisor.gradient.SortieAdjoint`.
+    """
+    st = stencil
+    ny, nx = grid.ny, grid.nx
+    pad = lambda a: np.pad(a.reshape(ny, nx), 1)
+    out = st.rates.sum(axis=0) + st.loss
+    a = pad(1.0 - dt * (out + st.k_hov))
+    R = [pad(dt * st.rates[d]) for d in range(4)]   # E, W, N, S outgoing, padded
+    cW = np.zeros_like(a); cE = np.zeros_like(a); cS = np.zeros_like(a); cN = np.zeros_like(a)
+    cW[:, 1:] = R[0][:, :-1]   # from west neighbour, moving east
+    cE[:, :-1] = R[1][:, 1:]   # from east neighbour, moving west
+    cS[1:, :] = R[2][:-1, :]   # from south neighbour, moving north
+    cN[:-1, :] = R[3][1:, :]   # from north neighbour, moving south
+    kf = pad(np.where(grid.flower, dt * k_fly, 0.0))
+    kh = pad(dt * st.k_hov)
+    return a, cW, cE, cS, cN, kf, kh
+
+
+def euler_step_matrix(grid, stencil, k_fly: float, dt: float) -> sp.csr_matrix:
+    """``P = I + dt A`` of the (fly | hover) explicit-Euler recursion of eq. (13), CSR (2m, 2m)
+    (``A`` the fly and hover blocks of ``K``, :func:`hive_supervisor.macro.assembly.rate_matrix`)."""
+    st = stencil
+    m = grid.size
+    cells = np.arange(m)
+    f = np.flatnonzero(grid.flower)
+    out = st.rates.sum(axis=0) + st.loss
+    rows, cols, vals = [], [], []
+    for d in range(4):
+        ok = grid.neighbours[d] >= 0
+        rows.append(grid.neighbours[d, ok]); cols.append(cells[ok]); vals.append(dt * st.rates[d, ok])
+    rows.append(cells); cols.append(cells); vals.append(1.0 - dt * (out + st.k_hov))
+    rows += [m + f, f, m + f]
+    cols += [f, m + f, m + f]
+    vals += [dt * st.k_hov[f], np.full(f.size, dt * k_fly), np.full(f.size, 1.0 - dt * k_fly)]
+    hov_off = np.setdiff1d(cells, f)   # hover species off flowers: identity (always 0)
+    rows.append(m + hov_off); cols.append(m + hov_off); vals.append(np.ones(hov_off.size))
+    P = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * m, 2 * m))
+    return P.tocsr()
+
+
+def run_euler_numpy(grid, stencil, k_fly, fly0, n_steps, dt):
+    """``n_steps`` explicit-Euler steps from ``(fly0, 0)`` by sparse products with
+    :func:`euler_step_matrix`; returns ``(fly, hover, acc)``, each (m,)."""
+    m = grid.size
+    P = euler_step_matrix(grid, stencil, k_fly, dt)
+    s = np.concatenate([fly0, np.zeros(m)])
+    s2 = np.empty_like(s)
+    acc = np.zeros(m)
+    matvec = _fast_csr_matvec(P)
+    for _ in range(n_steps):
+        acc += s[:m]
+        matvec(s, s2)
+        s, s2 = s2, s
+    return s[:m].copy(), s[m:].copy(), acc
+
+
+def run_euler_numba(grid, stencil, k_fly, fly0, n_steps, dt):
+    """:func:`run_euler_numpy` by the compiled stencil kernel (one parameter set)."""
+    from . import _kernels as kern
+    C = np.stack(euler_coefficients(grid, stencil, k_fly, dt))      # (7, ny+2, nx+2)
+    S = np.zeros((2,) + C.shape[1:])
+    S[0, 1:-1, 1:-1] = fly0.reshape(grid.ny, grid.nx)
+    acc = kern.euler_single(C, S, n_steps)
+    cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
+    return cut(S[0]), cut(S[1]), cut(acc)
+
+
+def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1) -> np.ndarray:
+    """``acc`` (m, B) of :func:`run_euler_numba` for each stencil, all from ``fly0`` (m,).
+
+    Chunks of :data:`hive_supervisor.macro._kernels.BATCH` sets (the last padded with
+    inert all-zero sets), run on ``threads`` threads (the kernel releases the GIL;
+    chunks are independent, so the result does not depend on the thread count).
+    """
+    from . import _kernels as kern
+    nb_ = kern.BATCH
+    B = len(stencils)
+    coeffs = [np.stack(euler_coefficients(grid, st, k_fly, dt)) for st in stencils]   # (7, ny+2, nx+2) each
+    ny2, nx2 = coeffs[0].shape[1:]
+    fly0_pad = np.zeros((ny2, nx2))
+    fly0_pad[1:-1, 1:-1] = fly0.reshape(grid.ny, grid.nx)
+    chunks = [list(range(s0, min(s0 + nb_, B))) for s0 in range(0, B, nb_)]
+
+    def run(idx):
+        C = np.zeros((7, ny2, nx2, nb_))
+        for k, b in enumerate(idx):
+            C[..., k] = coeffs[b]
+        S = np.zeros((2, ny2, nx2, nb_))
+        S[0, :, :, : len(idx)] = fly0_pad[:, :, None]
+        acc = kern.euler_batch(C.reshape(7, ny2, nx2 * nb_), S.reshape(2, ny2, nx2 * nb_), n_steps)
+        return acc.reshape(ny2, nx2, nb_)[1:-1, 1:-1, : len(idx)].reshape(-1, len(idx))
+
+    threads = min(int(threads), len(chunks))
+    if threads > 1:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            accs = list(pool.map(run, chunks))
+    else:
+        accs = [run(c) for c in chunks]
+    return np.concatenate(accs, axis=1)
+
+
+def run_expm(K, mu0, t: float) -> np.ndarray:
+    """``mu(t) = exp(K t) mu(0)`` (eq. 14) by ``expm_multiply``."""
+    return expm_multiply(K * t, mu0, traceA=float(K.diagonal().sum()) * t)
+
+
+def _fast_csr_matvec(P):
+    """``y[:] = P @ x`` without allocation (scipy's compiled CSR kernel when reachable)."""
+    try:
+        from scipy.sparse._sparsetools import csr_matvec
+        n_row, n_col = P.shape
+        indptr, indices, data = P.indptr, P.indices, P.data
+
+        def matvec(x, y):
+            y.fill(0.0)
+            csr_matvec(n_row, n_col, indptr, indices, data, x, y)
+        matvec(np.zeros(n_col), np.zeros(n_row))  # probe the private API once
+        return matvec
+    except Exception:  # pragma: no cover - scipy internals changed
+        def matvec(x, y):
+            y[:] = P @ x
+        return matvec

@@ -1,0 +1,242 @@
+"""The macro-continuous model of one field (Section III-B/C, eqs. 3-14): the facade.
+
+:class:`MacroModel` ties together the internal grid (:mod:`.grid`), the rates of
+eqs. (3)-(9) under a scheme (:mod:`.rates`), the matrix ``K`` of eq. (13)
+(:mod:`.assembly`) and the integrators of eqs. (13)-(14) (:mod:`.integrators`),
+and answers what the hive asks: the expected visits per cell of one sortie,
+``mu_V(p, t_s) - mu_V(p, 0)`` (eq. 19), for one parameter set or a batch, from the
+initial condition of Section IV.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from bee_agent.checks import finite_number, finite_vector2
+from bee_agent.params import SortieParams
+
+from .assembly import rate_matrix
+from .grid import CellGrid, build_grid
+from .integrators import (BACKENDS, INTEGRATORS, euler_coefficients, euler_step_matrix, numba_available,
+                          positivity_substeps, run_euler_numba, run_euler_numba_batch, run_euler_numpy,
+                          run_expm)
+from .rates import SCHEMES, Stencil, transfer_rates
+
+
+@dataclass(frozen=True)
+class MacroResult:
+    """State of the macro model at the end of a run, on the layout's cells.
+
+    ``fly``, ``hover``, ``visits`` are (M,) arrays (``visits`` counts the visits
+    accrued during the run, ``mu_V(t) - mu_V(0)``); ``lost`` is the expected number
+    of robots that left the domain (eq. 4); ``steps`` the Euler steps taken (0 for
+    ``expm``).
+    """
+
+    fly: np.ndarray
+    hover: np.ndarray
+    visits: np.ndarray
+    lost: float
+    steps: int
+
+
+class MacroModel:
+    """The macro-continuous model (eq. 13) of one field, for any sortie parameters.
+
+    Parameters
+    ----------
+    layout : FieldLayout
+        The field (cells of side ``l``).
+    k_fly : float
+        Rate of resuming flight after a visit (eq. 9).
+    sortie_duration : float
+        ``t_s``.
+    dt : float
+        Euler time step (the paper's 0.05 s); ``round(t_s/dt)`` steps per sortie.
+    scheme : str
+        One of :data:`SCHEMES` (default ``"paper"``, faithful to eqs. 5-7).
+    integrator : str
+        ``"euler"`` (the paper's) or ``"expm"`` (eq. 14 via ``expm_multiply``).
+    drift : (float, float)
+        Constant velocity added to eq. (1) when computing ``k^v`` (wind estimate).
+    backend : str
+        ``"numpy"``, ``"numba"`` or ``"auto"`` (numba if importable) for Euler.
+    boundary_loss : bool
+        Include the loss reactions (4) (default True). Without them the boundary
+        is reflecting and ``K`` conserves robots.
+    refine : int
+        Refinement factor of the internal grid for ``scheme="fine"`` (ignored otherwise).
+    threads : int or None
+        Threads for :meth:`sortie_visits_batch` with the numba backend (default: the
+        number of CPU cores); results do not depend on it.
+    """
+
+    def __init__(self, layout, *, k_fly, sortie_duration, dt, scheme="paper", integrator="euler",
+                 drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None):
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator {integrator!r}: expected one of {', '.join(INTEGRATORS)}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+        self.layout = layout
+        self.k_fly = finite_number(k_fly, "k_fly", nonneg=True)
+        self.sortie_duration = finite_number(sortie_duration, "sortie_duration", positive=True)
+        self.dt = finite_number(dt, "dt", positive=True)
+        self.scheme = scheme
+        self.integrator = integrator
+        self.drift = finite_vector2(drift, "drift")
+        self.boundary_loss = bool(boundary_loss)
+        if backend == "auto":
+            backend = "numba" if numba_available() else "numpy"
+        elif backend == "numba" and not numba_available():
+            raise ImportError("backend='numba' requested but numba is not importable")
+        self.backend = backend
+        self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
+        self.refine = int(refine) if scheme == "fine" else 1
+        if self.refine < 1:
+            raise ValueError("refine must be >= 1")
+        self.grid: CellGrid = build_grid(layout, self.refine)
+        """The internal grid (the layout's cells, or their ``refine x refine`` sub-cells)."""
+        self.nx, self.ny = self.grid.nx, self.grid.ny
+        self.l = self.grid.l
+        self.num_internal = self.grid.size
+        self.steps_per_sortie = int(round(self.sortie_duration / self.dt))
+        """Euler steps of ``dt`` in one sortie, ``round(t_s / dt)`` (before sub-stepping)."""
+
+    @classmethod
+    def from_scenario(cls, scenario, **kwargs) -> "MacroModel":
+        """A model of ``scenario.layout`` with the scenario's k_fly, t_s and dt (overridable)."""
+        sw = scenario.swarm
+        args = dict(k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt)
+        args.update(kwargs)
+        return cls(scenario.layout, **args)
+
+    # ------------------------------------------------------------------ rates
+    def _params(self, params) -> SortieParams:
+        """``params`` (a :class:`SortieParams` or its vector) with one hover rate per row."""
+        if not isinstance(params, SortieParams):
+            params = SortieParams.from_vector(params)
+        return params.for_rows(self.layout.num_rows)
+
+    def stencil(self, params) -> Stencil:
+        """Transfer rates of eqs. (4)-(7) and hover rates (eq. 8) for ``params`` on the
+        internal grid (:func:`hive_supervisor.macro.rates.transfer_rates`)."""
+        p = self._params(params)
+        return transfer_rates(self.grid, p, scheme=self.scheme, switch_x=self.layout.switch_x(p.switch_row),
+                              drift=self.drift, boundary_loss=self.boundary_loss)
+
+    def substeps(self, params=None) -> int:
+        """Euler sub-steps per ``dt``: 1 except for ``"fine"``, where it is the smallest
+        count keeping ``dt_sub (sum of out rates + k_hov) <= 1`` (positivity)."""
+        if self.scheme != "fine":
+            return 1
+        return positivity_substeps(self.stencil(params), self.dt)
+
+    # ------------------------------------------------------------------ K of eq. (13)
+    def rate_matrix(self, params, *, lost_row=False) -> sp.csr_matrix:
+        """``K`` of eq. (13), a (3M, 3M) CSR matrix (fly | hover | visits, eq. 10); see
+        :func:`hive_supervisor.macro.assembly.rate_matrix`. With ``lost_row=True`` one
+        extra row/column (index 3M) accumulates the lost robots. For ``scheme="fine"``
+        the matrix is that of the internal grid."""
+        return rate_matrix(self.grid, self.stencil(params), self.k_fly, lost_row=lost_row)
+
+    def euler_coefficients(self, stencil: Stencil, dt: float) -> tuple:
+        """dt-scaled coefficients ``(a, cW, cE, cS, cN, kf, kh)`` of one explicit-Euler step of
+        eq. (13) for ``stencil`` on the padded ``(ny+2, nx+2)`` internal grid; see
+        :func:`hive_supervisor.macro.integrators.euler_coefficients`."""
+        return euler_coefficients(self.grid, stencil, self.k_fly, dt)
+
+    def euler_step_matrix(self, stencil: Stencil, dt: float) -> sp.csr_matrix:
+        """``P = I + dt A`` of the (fly | hover) Euler recursion, CSR (2M, 2M); see
+        :func:`hive_supervisor.macro.integrators.euler_step_matrix`."""
+        return euler_step_matrix(self.grid, stencil, self.k_fly, dt)
+
+    # ------------------------------------------------------------------ initial condition
+    def initial_fly(self, n_robots) -> np.ndarray:
+        """Section IV: ``floor(N/M_H + 0.5)`` flying robots in each hive cell (split
+        evenly over the sub-cells of the internal grid for ``"fine"``)."""
+        pop = self.layout.initial_hive_population(n_robots)
+        return pop[self.grid.parent] / self.refine ** 2
+
+    def aggregate(self, values) -> np.ndarray:
+        """Per-internal-cell ``values`` summed onto the layout's cells (M,) (identity
+        unless ``scheme="fine"``)."""
+        return self.grid.aggregate(values)
+
+    # ------------------------------------------------------------------ integration
+    def _euler_steps(self, t):
+        if t is None:
+            return self.steps_per_sortie
+        return int(round(float(t) / self.dt))
+
+    def _run(self, params, n_robots, t=None):
+        """Internal-grid run: returns (fly, hover, visits, lost, steps)."""
+        st = self.stencil(params)
+        fly0 = self.initial_fly(n_robots)
+        if self.integrator == "expm":
+            m = self.num_internal
+            K = self.rate_matrix(params, lost_row=True)
+            mu0 = np.zeros(3 * m + 1)
+            mu0[:m] = fly0
+            tt = self.sortie_duration if t is None else float(t)
+            mu = run_expm(K, mu0, tt)
+            return mu[:m], mu[m:2 * m], mu[2 * m:3 * m], float(mu[3 * m]), 0
+        nsub = self.substeps(params)
+        n_steps = self._euler_steps(t) * nsub
+        dt = self.dt / nsub
+        run = run_euler_numba if self.backend == "numba" else run_euler_numpy
+        fly, hov, acc = run(self.grid, st, self.k_fly, fly0, n_steps, dt)
+        return fly, hov, dt * st.k_hov * acc, float(dt * st.loss @ acc), n_steps
+
+    # ------------------------------------------------------------------ public API
+    def simulate(self, params, n_robots, *, t=None) -> MacroResult:
+        """Run one sortie (or ``t`` seconds) from the hive; the state on the layout's cells."""
+        fly, hov, vis, lost, steps = self._run(params, n_robots, t)
+        return MacroResult(fly=self.aggregate(fly), hover=self.aggregate(hov), visits=self.aggregate(vis),
+                           lost=lost, steps=steps)
+
+    def sortie_state(self, params, n_robots, *, t=None):
+        """``(fly, hover, visits)`` at ``t_s`` (or ``t``), each (M,); ``visits`` is
+        ``mu_V(t_s) - mu_V(0)``."""
+        r = self.simulate(params, n_robots, t=t)
+        return r.fly, r.hover, r.visits
+
+    def sortie_visits(self, params, n_robots) -> np.ndarray:
+        """Expected visits per cell accrued in one sortie from the initial condition of
+        Section IV (``floor(N/M_H + 0.5)`` flying robots per hive cell), (M,)."""
+        return self.simulate(params, n_robots).visits
+
+    def sortie_visits_batch(self, params_list, n_robots) -> np.ndarray:
+        """:meth:`sortie_visits` for each parameter set, (B, M). With the numba Euler
+        backend all sets advance together in one compiled loop (batch innermost), in
+        chunks on ``threads`` threads (the result does not depend on the thread count)."""
+        params_list = [self._params(p) for p in params_list]
+        B = len(params_list)
+        if B == 0:
+            return np.zeros((0, self.layout.num_cells))
+        if self.integrator != "euler" or self.backend != "numba":
+            return np.stack([self.sortie_visits(p, n_robots) for p in params_list])
+        nsubs = [self.substeps(p) for p in params_list]
+        out = np.empty((B, self.layout.num_cells))
+        # sets needing the same number of sub-steps run together
+        for nsub in sorted(set(nsubs)):
+            idx = [b for b in range(B) if nsubs[b] == nsub]
+            out[idx] = self._batch_numba([params_list[b] for b in idx], n_robots, nsub)
+        return out
+
+    def _batch_numba(self, plist, n_robots, nsub):
+        dt = self.dt / nsub
+        n_steps = self.steps_per_sortie * nsub
+        sts = [self.stencil(p) for p in plist]
+        acc = run_euler_numba_batch(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
+                                    threads=self.threads)                  # (M_int, B)
+        kh = np.stack([st.k_hov for st in sts], axis=-1)
+        vis = (dt * kh * acc).T
+        if self.refine == 1:
+            return vis
+        return np.stack([self.aggregate(v) for v in vis])

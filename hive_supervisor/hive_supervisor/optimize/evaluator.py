@@ -1,0 +1,79 @@
+"""Counted evaluations of the macro model, the unit of every optimiser's budget.
+
+One *evaluation* is one single-sortie solve of the macro model (eq. 13 integrated
+over ``t_s``, giving ``mu_V(p, t_s)`` of eq. 19); an adjoint gradient
+(:class:`hive_supervisor.gradient.SortieAdjoint`) costs
+:data:`hive_supervisor.gradient.GRADIENT_COST` evaluations. Budgets are counted in
+evaluations, never in wall time, so that results do not depend on the machine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bee_agent.params import SortieParams
+
+from ..gradient import GRADIENT_COST, SortieAdjoint
+
+
+class Evaluator:
+    """Single-sortie macro visits with an evaluation counter (the budget's unit).
+
+    Results are cached by the exact parameter vector, and a cache hit is free.
+    """
+
+    def __init__(self, model, n_robots: int, *, shared_k_hov: bool = True, batch_min: int = 12):
+        self.model = model
+        self.n_robots = int(n_robots)
+        self.count = 0
+        self.batch_min = int(batch_min)
+        self._cache = {}
+        self._adjoint = None
+        self.shared_k_hov = shared_k_hov
+
+    @staticmethod
+    def _key(p: SortieParams):
+        return p.to_vector().tobytes()
+
+    def visits(self, params_list) -> np.ndarray:
+        params_list = list(params_list)
+        out = [None] * len(params_list)
+        todo = []
+        for k, p in enumerate(params_list):
+            hit = self._cache.get(self._key(p))
+            if hit is None:
+                todo.append(k)
+            else:
+                out[k] = hit
+        if todo:
+            plist = [params_list[k] for k in todo]
+            if len(plist) >= self.batch_min:
+                maps = self.model.sortie_visits_batch(plist, self.n_robots)
+            else:
+                maps = np.stack([self.model.sortie_visits(p, self.n_robots) for p in plist])
+            self.count += len(plist)
+            for k, v in zip(todo, maps):
+                v = np.asarray(v, dtype=float)
+                v.setflags(write=False)
+                self._cache[self._key(params_list[k])] = v
+                out[k] = v
+        return np.stack(out) if out else np.zeros((0, self.model.layout.num_cells))
+
+    @property
+    def adjoint(self) -> SortieAdjoint:
+        if self._adjoint is None:
+            self._adjoint = SortieAdjoint(self.model, self.n_robots, shared_k_hov=self.shared_k_hov)
+        return self._adjoint
+
+    def forward(self, p: SortieParams):
+        """Forward pass keeping the states for :meth:`backward` (costs one evaluation)."""
+        self.count += 1
+        v, state = self.adjoint.forward(p)
+        v.setflags(write=False)
+        self._cache.setdefault(self._key(p), v)
+        return v, state
+
+    def backward(self, state, dL_dV):
+        """Adjoint pass (costs ``GRADIENT_COST - 1`` evaluations)."""
+        self.count += GRADIENT_COST - 1
+        return self.adjoint.backward(state, dL_dV)

@@ -7,7 +7,7 @@ single-sortie maps covering the box of eqs. (20)-(21) is computed in batches
 (:func:`library_points`); (2) a coordinate-exchange search picks the best
 combination of library maps for the ``beta`` slots (:func:`combine`: pure numpy, no
 model evaluations), scoring candidate totals with the exact metric
-(:func:`score`). The gradient refinement
+(:func:`score`; for ``f2`` with a surrogate tie-break). The gradient refinement
 (:class:`hive_supervisor.optimize.adjoint_search.AdjointSearch`) adds every refined
 map to the :class:`SortieLibrary` and re-runs the combination search (a form of
 column generation).
@@ -66,7 +66,9 @@ def library_points(space: ParamSpace, size: int, rng):
 
 
 def score(objective: Objective, V, width):
-    """Exact metric, ties broken by the smooth surrogate (vectorised over rows of V)."""
+    """Score of candidate totals ``V`` (vectorised over rows): the exact metric; for ``f2``
+    (a count, hence full of ties) plus ``1e-3`` times its smooth surrogate (the mean
+    sigmoid of ``(V - t) / width``) to break ties. ``f1`` and ``f3`` are scored exactly."""
     mask = objective.target > 0
     return score_on_flowers(objective.metric, V[..., mask], objective.target[mask], width)
 
@@ -77,10 +79,8 @@ def score_on_flowers(metric, Vf, tf, width):
         f = np.mean(Vf >= tf, axis=-1)
         s = np.mean(0.5 * (1 + np.tanh(0.5 * (Vf - tf) / width)), axis=-1)
         return f + 1e-3 * s
-    ratio = np.minimum(Vf / tf, 1.0)
     if metric == "f1":
-        f = np.mean(ratio, axis=-1)
-        return f + 1e-3 * f
+        return np.mean(np.minimum(Vf / tf, 1.0), axis=-1)
     return -np.abs(Vf - tf).sum(axis=-1)
 
 

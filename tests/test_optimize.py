@@ -199,6 +199,48 @@ def test_adjoint_search_improves_and_beats_its_library(small):
     assert {"combination", "adjoint"} <= stages
 
 
+def _run_adjoint_search(scenario, budget, seed, **options):
+    sp = ParamSpace(scenario)
+    ev = Evaluator(macro(scenario), 300)
+    obj = Objective(scenario.layout, scenario.objective.metric, "cumulative", 2)
+    res = AdjointSearch(library_fraction=0.4, restarts=3, **options).run(sp, ev, obj, budget, sortie_rng(seed, 1))
+    return res, ev, obj
+
+
+def _assert_within_bounds_and_consistent(scenario, res, ev, obj):
+    for p in res["params"]:
+        p.check(num_rows=scenario.layout.num_rows, bounds=scenario.bounds, dt=scenario.swarm.dt)
+    assert res["best_f"] == pytest.approx(obj.value(ev.visits(res["params"])))
+
+
+@pytest.mark.parametrize("metric", ["f2", "f3"])
+def test_adjoint_search_joint_mode_improves_on_its_library_start(metric):
+    """mode="joint": all sorties refined together by L-BFGS-B (with r_v moves) from the
+    best library combinations; strictly better than that start, within budget and bounds."""
+    sc = small_scenario(metric=metric)
+    res, ev, obj = _run_adjoint_search(sc, 200, 0, mode="joint", refine_top=2, row_rounds=2)
+    assert res["mode"] == "joint"
+    assert ev.count <= 200
+    assert res["best_f"] > res["combination_f"]
+    assert sum(e["stage"] == "adjoint" for e in res["trace"]) >= 2
+    _assert_within_bounds_and_consistent(sc, res, ev, obj)
+
+
+@pytest.mark.parametrize("metric", ["f1", "f3"])
+def test_adjoint_search_polish_runs_and_never_makes_the_result_worse(metric):
+    """polish > 0 keeps that share of the budget for a final joint L-BFGS-B of all sorties
+    after the block cycles: it runs, stays within budget and bounds, and the result is at
+    least the best found before it."""
+    sc = small_scenario(metric=metric)
+    res, ev, obj = _run_adjoint_search(sc, 200, 1, polish=0.4)
+    polish = [e for e in res["trace"] if e["stage"] == "polish"]
+    assert len(polish) >= 2
+    before = max(e["f"] for e in res["trace"] if e["stage"] != "polish")
+    assert res["best_f"] >= before
+    assert ev.count <= 200
+    _assert_within_bounds_and_consistent(sc, res, ev, obj)
+
+
 def test_combination_search_finds_the_best_pair_of_a_small_library(small):
     """Exhaustive check on a tiny library: coordinate exchange with restarts finds the optimum."""
     lay = small.layout
@@ -248,10 +290,13 @@ def test_planner_uses_initial_visits_and_drift(small):
     """Closed-loop planning: with most cells already visited the planner scores the total."""
     pl = Planner(small, optimizer="metropolis", budget=30, seed=0, robots=300, metric="f1")
     init = small.layout.target_visits_per_cell * 0.9
-    pl.plan(init, 1, sortie_index=3, drift=(0.5, -1.0))
+    params = pl.plan(init, 1, sortie_index=3, drift=(0.5, -1.0))
     assert pl.last_info["drift"] == [0.5, -1.0]
     assert pl.last_info["best_f"] >= 0.9 - 1e-9
-    assert (0.5, -1.0) in pl._models
+    # the plan was scored with the drifted model (and the model is cached per drift)
+    assert pl.model((0.5, -1.0)) is pl.model((0.5, -1.0))
+    np.testing.assert_array_equal(pl.last_maps[0], pl.predict(params[0], drift=(0.5, -1.0)))
+    assert not np.array_equal(pl.last_maps[0], pl.predict(params[0]))
 
 
 def test_default_budgets_scale_with_the_sorties_planned(small):

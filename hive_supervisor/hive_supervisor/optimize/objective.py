@@ -1,12 +1,19 @@
 """The objective ``f(P)`` of ``n`` sorties (Section IV, eqs. 17-19).
 
-The hive maximises ``f1`` (eq. 17), ``f2`` or ``f3`` (eq. 18) of
-:mod:`hive_supervisor.metrics` evaluated on the visits the macro-continuous model
-predicts, ``mu_V(p_j, t_s)`` of eq. (19), within the bounds (20)-(21)
-(:mod:`hive_supervisor.optimize.space`). With either accounting of
-:func:`hive_supervisor.metrics.objective_visits` the scored visit map is
-``V = base + sum_j w_j new_j``, a weighted sum of *independent* single-sortie maps
-(``w_j = 1`` cumulative, ``beta - j + 1`` for ``paper-eq17``).
+The hive solves
+
+.. math::
+
+    \\max_P f(P) \\quad \\text{s.t.} \\quad
+    \\mu(p_j, t_s) = e^{K(p_j) t_s} \\mu(p_j, 0) \\qquad (19)
+
+with ``P`` in the bounds (20)-(21) (:mod:`hive_supervisor.optimize.space`): ``f`` is
+``f1`` (eq. 17), ``f2`` or ``f3`` (eq. 18) of :mod:`hive_supervisor.metrics`
+evaluated on the visits ``mu_V(p_j, t_s)`` the macro-continuous model predicts.
+With either accounting of :func:`hive_supervisor.metrics.objective_visits` the
+scored visit map is ``V = base + sum_j w_j new_j``, a weighted sum of
+*independent* single-sortie maps (``w_j = 1`` cumulative, ``beta - j + 1`` for
+``paper-eq17``).
 """
 
 from __future__ import annotations

@@ -2,9 +2,9 @@
 
 A sortie is flown with ``p = [v  D  k_hov,1 .. k_hov,Q  x_B  y_B  r_v]^T`` (eq. 15);
 a plan of ``beta`` sorties is ``P = [p_1 .. p_beta]`` (eq. 16). The optimisers
-search the box of eq. (20) for the continuous entries (the scenario's bounds, one
-``k_hov`` shared by all rows if the scenario says so) and the integer rows of eq.
-(21) for ``r_v``. :class:`ParamSpace` maps that box onto bound-scaled coordinates
+search the box ``p_i^min <= P_ij <= p_i^max``, ``i = 1..Q+4`` (eq. 20) for the
+continuous entries (the scenario's bounds, one ``k_hov`` shared by all rows if the
+scenario says so) and the integer rows ``P_(Q+5),j in {1..Q}`` (eq. 21) for ``r_v``. :class:`ParamSpace` maps that box onto bound-scaled coordinates
 ``u in [0, 1]^d``, the coordinates the optimisers step and differentiate in.
 """
 

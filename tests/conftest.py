@@ -10,8 +10,14 @@ Environment (applied at import time, before any test imports rclpy):
 Fixtures:
 - ``ros_domain_id``: a ROS domain id in 40..99 unique within this process (pid + counter).
 - ``ros_context``: an initialised ``rclpy.Context`` on that domain, shut down afterwards.
+- ``uniform``: the built-in ``uniform`` scenario (the paper's field, Table II's case).
+- ``ros_small``: the small ROS scenario (``tests/data/ros_small.yaml``, path :data:`SMALL`).
 
-Helpers (``from conftest import ...``): :func:`allocate_domain_id`, :func:`spin_until`.
+Helpers (``from conftest import ...``): :func:`allocate_domain_id`, :func:`spin_until`,
+:func:`small_scenario` (a 12 x 10-cell field with 3 rows, every setting a keyword).
+
+Markers: ``ros`` (a ROS 2 graph), ``system`` (slow end-to-end tests: processes, long
+loops); ``pytest -m "not system"`` is the quick loop.
 """
 import itertools
 import os
@@ -34,6 +40,43 @@ if sys.prefix not in _prefixes:
 _span = DOMAIN_MAX - DOMAIN_MIN + 1
 _counter = itertools.count(os.getpid() % _span)
 os.environ.setdefault("ROS_DOMAIN_ID", str(DOMAIN_MIN + next(_counter) % _span))
+
+
+SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
+
+
+def small_scenario(*, name="small", metric="f2", sorties=2, strategy="open", shared=True, targets=None, robots=300,
+                   t_s=30.0, wind=None):
+    """A small field (48 x 40 ft, 3 rows, hive at the west edge) for fast model tests."""
+    from field_world.scenario import scenario_from_mapping
+
+    raw = {
+        "name": name,
+        "field": {"domain": {"width": 48, "height": 40}, "cell_size": 4,
+                  "hive": {"center": [6, 20], "size": [4, 8]},
+                  "rows": {"count": 3, "first_x": 16, "width": 8, "pitch": 12, "cultivars": [1, 2, 1]}},
+        "swarm": {"robots": robots, "k_fly": 0.2, "sortie_duration": t_s, "dt": 0.05},
+        "objective": {"metric": metric, "sorties": sorties, "targets": targets or {"uniform": 20},
+                      "shared_k_hov": shared, "strategy": strategy},
+        "bounds": {"x_B": [-44, 6]},
+    }
+    if wind is not None:
+        raw["wind"] = list(wind)
+    return scenario_from_mapping(raw)
+
+
+@pytest.fixture(scope="session")
+def uniform():
+    from field_world.scenario import load_scenario
+
+    return load_scenario("uniform")
+
+
+@pytest.fixture(scope="session")
+def ros_small():
+    from field_world.scenario import load_scenario
+
+    return load_scenario(SMALL)
 
 
 def allocate_domain_id():

@@ -23,11 +23,6 @@ PARAMS_DIR = os.path.join(os.path.dirname(__file__), "..", "hive_supervisor", "h
 SMALL_N = 300          # robots in the micro cases (the scenario's 1500 is not needed here)
 
 
-@pytest.fixture(scope="module")
-def uniform():
-    return load_scenario("uniform")
-
-
 def read_json(path):
     with open(path, encoding="utf-8") as fh:
         return json.load(fh)

@@ -117,11 +117,11 @@ def test_missing_shard_times_out_naming_it(make_engine):
 
 @pytest.mark.parametrize("field,change", [
     ("experiment_id", dict(experiment_id="someone-else")),
-    ("visits_per_cell", dict(visits=np.ones(149))),
-    ("visits_per_cell", dict(visits=np.full(150, -1.0))),
-    ("visits_per_cell", dict(visits=np.full(150, np.nan))),
+    ("visits_per_cell", dict(visits_per_cell=np.ones(149))),
+    ("visits_per_cell", dict(visits_per_cell=np.full(150, -1.0))),
+    ("visits_per_cell", dict(visits_per_cell=np.full(150, np.nan))),
     ("robots_flown", dict(robots_flown=1)),
-    ("shard_index", dict(shard=2)),
+    ("shard_index", dict(shard_index=2)),
     ("shard_count", dict(shard_count=3)),
     ("sortie_index", dict(sortie=2)),
     ("nx", dict(nx=14)),
@@ -132,8 +132,7 @@ def test_bad_upload_is_refused_and_changes_nothing(make_engine, field, change):
     e.offer_upload(upload(e, shard=0))
     before = snapshot(e)
     with pytest.raises(UploadRejected) as exc:
-        e.offer_upload(upload(e, shard=0 if "shard" not in change else change.pop("shard"), **change)
-                       if "visits" not in change else upload(e, shard=1, visits=change["visits"]))
+        e.offer_upload(upload(e, shard=1, **change))        # shard 1 has not uploaded yet
     assert exc.value.field == field
     assert snapshot(e) == before and e.rejections[-1][0] == field
 

@@ -10,7 +10,7 @@ import pytest
 
 from bee_agent.params import SortieParams, load_params_file
 from bee_agent.velocity import velocity_field
-from field_world.scenario import load_scenario, scenario_from_mapping
+from field_world.scenario import scenario_from_mapping
 from hive_supervisor.macro import SCHEMES, MacroModel, numba_available
 
 PARAMS_DIR = os.path.join(os.path.dirname(__file__), "..", "hive_supervisor", "hive_supervisor", "data", "params")
@@ -20,11 +20,6 @@ needs_numba = pytest.mark.skipif(not numba_available(), reason="numba not import
 
 def table(n):
     return load_params_file(os.path.join(PARAMS_DIR, f"paper-table-{n}.yaml"))
-
-
-@pytest.fixture(scope="module")
-def uniform():
-    return load_scenario("uniform")
 
 
 def model(scenario, **kw):

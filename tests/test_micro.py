@@ -56,11 +56,6 @@ def full_flower_scenario(t_s, k_fly=0.2, dt=0.05):
                           k_fly=k_fly, dt=dt)
 
 
-@pytest.fixture(scope="module")
-def uniform():
-    return load_scenario("uniform")
-
-
 # ---------------------------------------------------------------------------------------
 # seeds, shards, API
 # ---------------------------------------------------------------------------------------

@@ -9,29 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import small_scenario
+
 from bee_agent.params import SortieParams
-from field_world.scenario import scenario_from_mapping
 from hive_supervisor import metrics
 from hive_supervisor.gradient import (SortieAdjoint, continuous_vector, params_from_continuous, surrogate)
 from hive_supervisor.macro import MacroModel
 from hive_supervisor.optimize import (OPTIMIZERS, AdjointSearch, Evaluator, Metropolis, Objective, ParamSpace,
                                       Planner, sortie_rng, temperature)
-
-
-def small_scenario(*, metric="f2", sorties=2, shared=True, targets=None, robots=300, t_s=30.0, wind=None):
-    raw = {
-        "name": "small",
-        "field": {"domain": {"width": 48, "height": 40}, "cell_size": 4,
-                  "hive": {"center": [6, 20], "size": [4, 8]},
-                  "rows": {"count": 3, "first_x": 16, "width": 8, "pitch": 12, "cultivars": [1, 2, 1]}},
-        "swarm": {"robots": robots, "k_fly": 0.2, "sortie_duration": t_s, "dt": 0.05},
-        "objective": {"metric": metric, "sorties": sorties, "targets": targets or {"uniform": 20},
-                      "shared_k_hov": shared, "strategy": "open"},
-        "bounds": {"x_B": [-44, 6]},
-    }
-    if wind is not None:
-        raw["wind"] = list(wind)
-    return scenario_from_mapping(raw)
 
 
 @pytest.fixture(scope="module")

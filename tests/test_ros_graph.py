@@ -3,17 +3,15 @@ domain id each) run a small closed-loop experiment to completion, and give exact
 answer of the in-process closed loop (pollinate.inprocess)."""
 
 import json
-import os
 import time
 
 import numpy as np
 import pytest
 
-from conftest import spin_until
+from conftest import SMALL, spin_until
 
 pytestmark = pytest.mark.ros
 
-SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
 SEED = 11
 BUDGET = 60
 
@@ -203,8 +201,7 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
         assert spin_until(ex, lambda: len(ticks) - n0 >= 5, 10), "the timer stalled during the sortie"
         assert swarm.busy and not uploads
         release.set()
-        assert spin_until(ex, lambda: uploads, 30)
-        assert not swarm.busy
+        assert spin_until(ex, lambda: uploads and not swarm.busy, 30)
     finally:
         release.set()
         ex.remove_node(probe)

@@ -6,17 +6,15 @@ Each test stands alone (``pytest path::test`` passes). A negative check never sl
 waits for the rejection (or a later sentinel message on the same topic, which arrives
 after the one under test) and then compares the state."""
 
-import os
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from conftest import allocate_domain_id, spin_until
+from conftest import SMALL, allocate_domain_id, spin_until
 
 pytestmark = pytest.mark.ros
 
-SMALL = os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")
 NX, NY, M = 15, 10, 150
 
 

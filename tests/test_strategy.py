@@ -6,32 +6,25 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from field_world.scenario import scenario_from_mapping
+from conftest import small_scenario
+
 from pollinate.inprocess import run_closed_loop_in_process
 from hive_supervisor.optimize import OPTIMIZERS as OPT_FROM_OPTIMIZE
 from hive_supervisor.planning import OPTIMIZERS, build_strategy
 from hive_supervisor.strategy import SortieStrategy, UploadError
 
 
-def small_scenario(*, strategy="closed", sorties=3, wind=(0.8, -1.2), robots=200, metric="f1"):
-    raw = {
-        "name": "small-wind",
-        "field": {"domain": {"width": 48, "height": 40}, "cell_size": 4,
-                  "hive": {"center": [6, 20], "size": [4, 8]},
-                  "rows": {"count": 3, "first_x": 16, "width": 8, "pitch": 12, "cultivars": [1, 2, 1]}},
-        "swarm": {"robots": robots, "k_fly": 0.2, "sortie_duration": 25.0, "dt": 0.05},
-        "objective": {"metric": metric, "sorties": sorties, "targets": {"uniform": 15}, "shared_k_hov": True,
-                      "strategy": strategy},
-        "bounds": {"x_B": [-44, 6]},
-    }
-    if wind is not None:
-        raw["wind"] = list(wind)
-    return scenario_from_mapping(raw)
+def closed_scenario(**kw):
+    """The small field as a closed loop under a wind (the defaults of these tests)."""
+    settings = dict(name="small-wind", strategy="closed", sorties=3, wind=(0.8, -1.2), robots=200, metric="f1",
+                    targets={"uniform": 15}, t_s=25.0)
+    settings.update(kw)
+    return small_scenario(**settings)
 
 
 @pytest.fixture(scope="module")
 def closed_small():
-    return small_scenario()
+    return closed_scenario()
 
 
 def test_optimizers_are_exported():
@@ -103,7 +96,7 @@ def test_closed_loop_plans_from_the_uploads(closed_small):
 
 
 def test_open_loop_plans_once_and_ignores_uploads():
-    sc = small_scenario(strategy="open", wind=None)
+    sc = closed_scenario(strategy="open", wind=None)
     st = build_strategy(sc, optimizer="metropolis", budget=30, seed=1)
     res = run_closed_loop_in_process(sc, st, seed=0)
     st2 = build_strategy(sc, optimizer="metropolis", budget=30, seed=1)
@@ -142,7 +135,7 @@ def test_strategy_rejects_bad_uploads(closed_small):
 def _write_scenario(tmp_path, **kw):
     import yaml
 
-    sc = small_scenario(**kw)
+    sc = closed_scenario(**kw)
     path = tmp_path / "small.yaml"
     path.write_text(yaml.safe_dump(sc.raw))
     return str(path)

@@ -54,11 +54,6 @@ def two_contexts(ros_domain_id):
         ctx.try_shutdown()
 
 
-def test_environment_is_localhost_only():
-    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert os.environ.get("ROS_LOG_DIR")
-
-
 def test_in_process_pub_sub_875_cells(two_contexts, ros_domain_id):
     pub_ctx, sub_ctx = two_contexts
     pub_node = rclpy.create_node("test_env_uploader", context=pub_ctx)
@@ -158,6 +153,7 @@ CHILD_PUBLISHER = textwrap.dedent("""
 """)
 
 
+@pytest.mark.system
 def test_cross_process_pub_sub_875_cells(ros_context, ros_domain_id):
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -21,6 +21,8 @@ import os
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.system
+
 from bee_agent.params import load_params_file
 from field_world.scenario import load_scenario, scenario_from_mapping
 from hive_supervisor.macro import MacroModel

@@ -51,6 +51,7 @@ def destroy(ex, nodes):
     ex.shutdown(timeout_sec=1.0)
 
 
+@pytest.mark.system
 def test_closed_loop_over_dds_equals_in_process(ros_context, tmp_path):
     from field_world.scenario import load_scenario
     from pollinate.inprocess import run_closed_loop_in_process

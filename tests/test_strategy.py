@@ -9,8 +9,7 @@ import pytest
 from conftest import small_scenario
 
 from pollinate.inprocess import run_closed_loop_in_process
-from hive_supervisor.optimize import OPTIMIZERS as OPT_FROM_OPTIMIZE
-from hive_supervisor.planning import OPTIMIZERS, build_strategy
+from hive_supervisor.planning import build_strategy
 from hive_supervisor.strategy import SortieStrategy, UploadError
 
 
@@ -25,11 +24,6 @@ def closed_scenario(**kw):
 @pytest.fixture(scope="module")
 def closed_small():
     return closed_scenario()
-
-
-def test_optimizers_are_exported():
-    assert OPTIMIZERS == OPT_FROM_OPTIMIZE
-    assert "metropolis" in OPTIMIZERS and len(OPTIMIZERS) >= 2
 
 
 def test_build_strategy_defaults_and_validation(closed_small):

@@ -10,8 +10,8 @@ Let ``V_i`` be the number of flower visits credited to flower cell ``i`` in F an
 * ``f3 = - sum_{i in F} |V_i - N^d_i|`` -- minus the L1 distance to the target
   distribution, eq. (18).
 
-Which ``V`` enters these depends on the accounting of several sorties (see
-``shared/notes/model-notes.md``):
+Which ``V`` enters these depends on the accounting of several sorties (the README's
+"The models, and where the paper is ambiguous"):
 
 * ``cumulative`` (default): ``V = nu_0 + sum_j new_j``, the visits actually
   received after the last sortie (``nu_0`` the visits already recorded before the

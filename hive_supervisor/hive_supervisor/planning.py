@@ -10,11 +10,11 @@ in process and over ROS 2.
 
 from __future__ import annotations
 
-from .optimize import DEFAULT_BUDGET, OPTIMIZERS, Planner, default_budget
+from .optimize import OPTIMIZERS, Planner
 from .strategy import HORIZONS, MODES, SortieStrategy
 from .wind_estimation import DriftEstimator
 
-__all__ = ["OPTIMIZERS", "DEFAULT_BUDGET", "default_budget", "build_strategy", "build_planner"]
+__all__ = ["build_strategy", "build_planner"]
 
 DEFAULT_OPTIMIZER = "adjoint"
 

@@ -8,7 +8,7 @@
     shard_count: 1          # K, number of shards (must equal the hive's shard_count)
     wind_x: 1.0             # wind felt by the robots [ft/s] (the hive never sees it)
     wind_y: -2.0
-    backend: auto           # micro model: auto | numpy | numba | numba-generator
+    backend: auto           # micro model: auto | numpy | numba (bit-identical results)
     boundary: unbounded     # unbounded (the paper) | absorbing
     experiment_id: ""       # follow only this experiment ("" = the first one broadcast)
     layout_timeout: 60.0    # [s] give up (exit 1) if field_world does not answer by then

@@ -1,23 +1,15 @@
-"""hive_supervisor_node: the hive of the swarm on DDS -- the ROS 2 transport of the experiment engine.
+"""hive_supervisor_node: the hive on DDS -- the ROS 2 transport of the experiment engine.
 
-1. asks field_world for the field layout (``field/get_layout``) and checks that it is
-   the field of the scenario it was configured with (else exit 2);
-2. builds the sortie strategy (:func:`hive_supervisor.planning.build_strategy`, the very
-   object ``pollinate optimize`` drives in process) and an
-   :class:`hive_supervisor.experiment.Experiment`, whose sortie loop runs in a driver
-   thread: broadcasts go out on ``hive/sortie``, uploads from ``swarm/upload`` are handed
-   to the engine (validated there; a bad one is logged naming the field), the status on
-   ``hive/status``;
-3. when the experiment ends, writes the result files of ``pollinate optimize --out``
-   into ``out_dir`` (plus ``ros_run.json`` and ``sorties.tsv``, the run log) and exits 0
-   (done) or 1 (a sortie timed out naming the missing shards, no layout, a planning
-   error). The hive never learns the wind: it sees the layout and the uploads only.
-
-Parameters (``hive_supervisor/config/hive_supervisor_node.yaml``; defaults = the built-in
-``wind`` scenario): see :data:`DEFAULTS` and that file. Status states: ``broadcast``
-(planning and sending sortie ``j``; ``j = 0`` while waiting for the layout),
-``waiting``, ``done``, ``failed``; ``f1..f3`` of the visits recorded so far (NaN before
-the first upload). QoS: docs/ROS.md and :mod:`field_world.topics`.
+It gets the field layout from field_world (``field/get_layout``; the wrong field: exit 2),
+builds the strategy (:func:`hive_supervisor.planning.strategy_from_settings`, the object
+``pollinate optimize`` drives in process) and an :class:`hive_supervisor.experiment.Experiment`
+whose sortie loop runs in a driver thread: broadcasts out on ``hive/sortie``, uploads from
+``swarm/upload`` into the engine (a bad one is logged naming the field), status on
+``hive/status`` (``broadcast`` while planning and sending sortie ``j``, ``waiting``,
+``done``, ``failed``). At the end it writes the result files and the run log
+(``ros_run.json``, ``sorties.tsv``) into ``out_dir`` and exits 0 (done) or 1 (a sortie
+timed out naming the missing shards, no layout, a planning error). It never learns the
+wind. Parameters: :data:`DEFAULTS`, documented in ``config/hive_supervisor_node.yaml``.
 """
 
 from __future__ import annotations
@@ -34,8 +26,8 @@ from field_world.scenario import load_scenario
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .experiment import Experiment, Status
-from .planning import build_strategy
-from .results import write_closed_loop_files, write_run_log
+from .planning import strategy_from_settings
+from .results import write_experiment_files
 from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
 from .uploads import DUPLICATE, UploadRejected
 
@@ -73,7 +65,6 @@ class HiveSupervisorNode(Node):
         self.result = None                # the run record once done (the in-process loop's shape)
         self.exit_code = None
         self.finished = threading.Event()
-        self.early_rejections: list = []  # uploads refused before the experiment began
         self._driver = None
         self._closing = False
         self.broadcast_pub = self.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
@@ -102,9 +93,7 @@ class HiveSupervisorNode(Node):
         up = upload_from_msg(msg)
         what = f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index})"
         if self.engine is None:
-            self.early_rejections.append(("sortie_index", "no sortie was broadcast yet"))
-            self.get_logger().warning(f"rejected {what}: sortie_index: no sortie was broadcast yet")
-            return
+            return self.get_logger().warning(f"rejected {what}: sortie_index: no sortie was broadcast yet")
         try:
             verdict = self.engine.offer_upload(up)
         except UploadRejected as exc:
@@ -125,11 +114,7 @@ class HiveSupervisorNode(Node):
                              f"field of scenario {sc.name!r} ({sc.layout.nx} x {sc.layout.ny}, "
                              f"Q={sc.layout.num_rows}); start field_world with the same scenario", EXIT_CONFIG)
         try:
-            strategy = build_strategy(sc, strategy=cfg["strategy"] or None, budget=self.budget, seed=cfg["seed"],
-                                      wind_estimation=cfg["wind_estimation"], scheme=cfg["scheme"],
-                                      accounting=cfg["accounting"], horizon=cfg["horizon"],
-                                      target_margin=cfg["target_margin"],
-                                      **({"optimizer": cfg["optimizer"]} if cfg["optimizer"] else {}))
+            strategy = strategy_from_settings(sc, cfg, budget=self.budget)
         except ValueError as exc:
             return self._end(f"bad parameters: {exc}", EXIT_CONFIG)
         self.engine = Experiment(sc, strategy, transport=self, experiment_id=self.experiment_id,
@@ -150,17 +135,13 @@ class HiveSupervisorNode(Node):
 
     def _write_results(self, engine):
         """``on_finish`` of the engine: the run record and the result files."""
-        status = "done" if engine.exit_code == 0 else "failed"
-        if status == "done":
-            self.result = engine.record()
-            self.result.update(transport="ros2", experiment_id=self.experiment_id)
-        out = self.config["out_dir"]
-        if out and status == "done":
-            write_closed_loop_files(out, self.scenario, engine.strategy, self.result, plots=self.config["plots"],
-                                    source="hive_supervisor_node (ROS 2)",
-                                    extra={"transport": "ros2", "experiment_id": self.experiment_id})
-        if out:
-            write_run_log(out, engine.run_log(status=status, extra={"budget": self.budget}))
+        ids = {"transport": "ros2", "experiment_id": self.experiment_id}
+        if engine.exit_code == 0:
+            self.result = {**engine.record(), **ids}
+        if self.config["out_dir"]:
+            write_experiment_files(self.config["out_dir"], engine, self.result, plots=self.config["plots"],
+                                   source="hive_supervisor_node (ROS 2)", extra=ids,
+                                   run_log_extra={"budget": self.budget})
 
     def _end(self, message, code=EXIT_FAILED):
         """The experiment cannot begin (no layout, the wrong field, bad parameters)."""

@@ -14,7 +14,7 @@ from .optimize import OPTIMIZERS, Planner
 from .strategy import HORIZONS, MODES, SortieStrategy
 from .wind_estimation import DriftEstimator
 
-__all__ = ["build_strategy", "build_planner"]
+__all__ = ["build_strategy", "build_planner", "strategy_from_settings"]
 
 DEFAULT_OPTIMIZER = "adjoint"
 
@@ -76,3 +76,15 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
                 "metric": planner.metric, "target_margin": float(target_margin)}
     return SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
                           predictor=planner.predict, settings=settings)
+
+
+def strategy_from_settings(scenario, settings: dict, *, budget: int) -> SortieStrategy:
+    """:func:`build_strategy` from the hive node's parameters (``strategy``, ``optimizer``,
+    ``seed``, ``wind_estimation``, ``scheme``, ``accounting``, ``horizon``,
+    ``target_margin``; an empty ``strategy``/``optimizer`` means the default)."""
+    kw = {"optimizer": settings["optimizer"]} if settings.get("optimizer") else {}
+    return build_strategy(scenario, strategy=settings.get("strategy") or None, budget=budget,
+                          seed=settings.get("seed", 0), wind_estimation=settings.get("wind_estimation", False),
+                          scheme=settings.get("scheme", "paper"), accounting=settings.get("accounting", "cumulative"),
+                          horizon=settings.get("horizon", "single"), target_margin=settings.get("target_margin", 0.0),
+                          **kw)

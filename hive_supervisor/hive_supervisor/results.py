@@ -271,6 +271,18 @@ def write_closed_loop_files(out, scenario, strategy, closed, *, plots=True, sour
     return result
 
 
+def write_experiment_files(out, engine, record, *, plots=True, source="", extra=None, run_log_extra=None) -> None:
+    """The files of an ended experiment (:class:`hive_supervisor.experiment.Experiment`):
+    the result files of :func:`write_closed_loop_files` when it is done (``record``: its
+    :meth:`~hive_supervisor.experiment.Experiment.record`), and the run log
+    (:func:`write_run_log`) either way."""
+    status = "done" if engine.exit_code == 0 else "failed"
+    if status == "done":
+        write_closed_loop_files(out, engine.scenario, engine.strategy, record, plots=plots, source=source,
+                                extra=extra)
+    write_run_log(out, engine.run_log(status=status, extra=run_log_extra))
+
+
 SORTIE_COLUMNS = ("sortie", "v", "D", "k_hov", "x_B", "y_B", "r_v", "visits", "f1", "f2", "f3", "plan_s", "wait_s")
 
 

@@ -122,6 +122,20 @@ class _ImportCollector(ast.NodeVisitor):
             self._add(base + "." + alias.name)
 
 
+def _collectors(pkg):
+    """{dotted module name: its _ImportCollector} for every module of ``pkg``."""
+    root = REPO / pkg
+    files = {}
+    for path in sorted((root / pkg).rglob("*.py")):
+        rel = path.relative_to(root).with_suffix("")
+        is_pkg = rel.name == "__init__"
+        module = ".".join(rel.parts[:-1] if is_pkg else rel.parts)
+        c = _ImportCollector(module, is_pkg)
+        c.visit(ast.parse(path.read_text(), filename=str(path)))
+        files[module] = c
+    return files
+
+
 def top(name):
     return name.split(".")[0]
 
@@ -133,15 +147,7 @@ def imports_of(pkg):
     module of the package that the package probes that way and never imports eagerly at
     module level (e.g. a numba kernel module probed by ``try: from . import _kernels``
     and imported lazily inside the functions that use it)."""
-    root = REPO / pkg
-    files = {}
-    for path in sorted((root / pkg).rglob("*.py")):
-        rel = path.relative_to(root).with_suffix("")
-        is_pkg = rel.name == "__init__"
-        module = ".".join(rel.parts[:-1] if is_pkg else rel.parts)
-        c = _ImportCollector(module, is_pkg)
-        c.visit(ast.parse(path.read_text(), filename=str(path)))
-        files[module] = c
+    files = _collectors(pkg)
     eager = set().union(*(c.eager for c in files.values())) if files else set()
     probed = set().union(*(c.optional for c in files.values())) if files else set()
     optional_modules = {m for m in files if m in probed and m not in eager and m != pkg}
@@ -198,16 +204,7 @@ def test_package_xml_lists_exactly_the_imports(pkg):
 
 def _module_imports(pkg):
     """{module name: set of imported dotted names} for every module of ``pkg``."""
-    out = {}
-    root = REPO / pkg
-    for path in sorted((root / pkg).rglob("*.py")):
-        rel = path.relative_to(root).with_suffix("")
-        is_pkg = rel.name == "__init__"
-        module = ".".join(rel.parts[:-1] if is_pkg else rel.parts)
-        c = _ImportCollector(module, is_pkg)
-        c.visit(ast.parse(path.read_text(), filename=str(path)))
-        out[module] = c.required | c.optional
-    return out
+    return {module: c.required | c.optional for module, c in _collectors(pkg).items()}
 
 
 @pytest.mark.parametrize("pkg", PY_PACKAGES)

@@ -8,7 +8,8 @@ Environment (applied at import time, before any test imports rclpy):
 - AMENT_PREFIX_PATH: includes the venv prefix (sys.prefix), where bee_interfaces is installed.
 
 Fixtures:
-- ``ros_domain_id``: a ROS domain id in 40..99 unique within this process (pid + counter).
+- ``ros_domain_id``: a ROS domain id in 40..99 (or ``BEE_TEST_DOMAINS=LO-HI``) unique within this
+  process (pid + counter).
 - ``ros_context``: an initialised ``rclpy.Context`` on that domain, shut down afterwards.
 - ``uniform``: the built-in ``uniform`` scenario (the paper's field, Table II's case).
 - ``ros_small``: the small ROS scenario (``tests/data/ros_small.yaml``, path :data:`SMALL`).
@@ -27,7 +28,20 @@ import time
 
 import pytest
 
-DOMAIN_MIN, DOMAIN_MAX = 40, 99  # tests use domains in this range only
+def _domain_range():
+    """Test domains: 40..99, or ``BEE_TEST_DOMAINS=LO-HI`` (so that two suites running at once on
+    one machine, e.g. two work trees, never share a domain)."""
+    spec = os.environ.get("BEE_TEST_DOMAINS", "")
+    if spec:
+        lo, _, hi = spec.partition("-")
+        lo, hi = int(lo), int(hi)
+        if not 0 <= lo <= hi <= 101:
+            raise ValueError(f"BEE_TEST_DOMAINS: expected LO-HI within 0..101, got {spec!r}")
+        return lo, hi
+    return 40, 99
+
+
+DOMAIN_MIN, DOMAIN_MAX = _domain_range()  # tests use domains in this range only
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; the range above rules

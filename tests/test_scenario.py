@@ -110,7 +110,7 @@ BAD_CASES = [
 ]
 
 
-@pytest.mark.parametrize("path,value,named", BAD_CASES, ids=[f"{p}={v!r}" for p, v, _ in BAD_CASES])
+@pytest.mark.parametrize("path,value,named", BAD_CASES, ids=[f"{p}=<deleted>" if v is _DELETE else f"{p}={v!r}" for p, v, _ in BAD_CASES])
 def test_bad_scenario_names_the_key(uniform_raw, path, value, named):
     raw = copy.deepcopy(uniform_raw)
     _set(raw, path, value)

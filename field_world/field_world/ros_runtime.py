@@ -108,7 +108,8 @@ def declare_parameters(node, defaults: dict) -> dict:
             elif isinstance(default, str):
                 value = str(value)
         except (TypeError, ValueError):
-            raise ValueError(f"{name}: expected a {type(default).__name__}, got {value!r}") from None
+            kind = {bool: "a boolean", int: "an integer", float: "a number", str: "a string"}[type(default)]
+            raise ValueError(f"{name}: expected {kind}, got {value!r}") from None
         out[name] = value
     return out
 

@@ -197,12 +197,23 @@ def test_batch_equals_singles(uniform, backend, threads, scheme):
     if backend == "numba" and not numba_available():
         pytest.skip("numba not importable")
     m = model(uniform, scheme=scheme, backend=backend, threads=threads)
-    # 20 sets: more than one numba chunk (16), the last one padded; shared and per-row k_hov
+    # 20 sets: one whole 16-set chunk (paper grid, 1 thread) and 4 single calls; shared and per-row k_hov
     plist = table(2) + table(3)[:2] + [SortieParams(10.0, 5.0, [1.25], -44.0, 150.0, 1)] + random_params(14)
     batch = m.sortie_visits_batch(plist, 1500)
     assert batch.shape == (len(plist), uniform.layout.num_cells)
     singles = np.stack([m.sortie_visits(p, 1500) for p in plist])
-    np.testing.assert_allclose(batch, singles, rtol=0, atol=1e-10 * singles.max())
+    assert np.array_equal(batch, singles)          # bit-identical, not merely close
+
+
+@pytest.mark.parametrize("size", (1, 2, 3, 17, 33))
+def test_batch_any_size_bit_identical_for_any_thread_count(uniform, size):
+    """Batches of any size (no padding to 16) give exactly the single calls, with 1, 2 or 3 threads."""
+    if not numba_available():
+        pytest.skip("numba not importable")
+    plist = random_params(size, seed=size)
+    singles = np.stack([model(uniform).sortie_visits(p, 1500) for p in plist])
+    for threads in (1, 2, 3):
+        assert np.array_equal(model(uniform, threads=threads).sortie_visits_batch(plist, 1500), singles)
 
 
 def test_shared_k_hov_is_expanded(uniform):

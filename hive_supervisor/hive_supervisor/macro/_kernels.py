@@ -27,6 +27,16 @@ Performance notes (measured on the 2-core machine, 35 x 25 cells):
   pairs need a run-time alias check before every row (about 2x).
 * B = 16 keeps a chunk's working set (~1.3 MB) in L2; B = 64 is slower per set
   than B = 1 (memory bound).
+* The padded B = 16 kernel costs a whole chunk for a short batch (a batch of 3 cost
+  4.5x three single calls at the paper's field, 8-10x at 16x-100x, where a chunk no
+  longer fits in cache), so :func:`hive_supervisor.macro.integrators.run_euler_numba_batch`
+  runs a batch as :func:`euler_single` calls on a thread pool (each set exactly the
+  single-set arithmetic, bit-identical); :func:`euler_batch` remains as the old path
+  (:func:`hive_supervisor.macro.integrators.run_euler_numba_batch_padded`) that
+  ``pollinate bench`` measures beside it.
+* Splitting one set's grid rows over threads (numba ``prange``) was 3x slower at the
+  paper's field and 7x at 100x on this machine, and not bit-identical (the outlined
+  loop is contracted differently under ``fastmath``): not used.
 """
 
 from __future__ import annotations

@@ -8,8 +8,10 @@ products with the step matrix :func:`euler_step_matrix`), ``"numba"`` (compiled
 5-point stencil kernels of :mod:`hive_supervisor.macro._kernels` on the
 coefficients of :func:`euler_coefficients`) and ``"auto"`` (numba if importable);
 both give the same numbers to ~1e-12 relative. Batches
-(:func:`run_euler_numba_batch`) run in chunks of 16 parameter sets per compiled
-call, on ``threads`` threads.
+(:func:`run_euler_numba_batch`) run whole chunks of 16 sets (small grids) and single-set
+calls for the rest on ``threads`` threads (bit-identical to the single calls; a batch of
+any size costs at most its single calls); the older padded path (:func:`run_euler_numba_batch_padded`: chunks of 16
+sets per compiled call, the last padded with inert sets) is kept for the benchmark.
 
 Visits never feed back into the flying/hovering dynamics, so they are obtained by
 quadrature: with explicit Euler at step ``dt``
@@ -124,8 +126,73 @@ def run_euler_numba(grid, stencil, k_fly, fly0, n_steps, dt):
     return cut(S[0]), cut(S[1]), cut(acc)
 
 
+CHUNK_MAX_CELLS = 1500
+"""Largest padded grid ``(ny+2)(nx+2)`` on which :func:`run_euler_numba_batch` runs whole
+chunks of 16 sets through the 16-wide kernel (its working set, ~1.5 MB at the paper's
+999 padded cells, then stays in L2 and a full chunk costs ~0.8x its single calls on this
+machine); on larger grids every set is a single call."""
+
+
 def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1) -> np.ndarray:
     """``acc`` (m, B) of :func:`run_euler_numba` for each stencil, all from ``fly0`` (m,).
+
+    Work items run on ``threads`` threads (the kernels release the GIL), handed out one
+    at a time: on grids of at most :data:`CHUNK_MAX_CELLS` padded cells, when there are at
+    least ``threads`` whole chunks of 16 sets, each whole chunk is one call of the 16-wide kernel
+    :func:`hive_supervisor.macro._kernels.euler_batch`; every other set (the remainder,
+    or all of them on a larger grid) is one :func:`hive_supervisor.macro._kernels.euler_single`
+    call -- never a padded chunk, so a batch of any size costs at most its single calls.
+    Both kernels evaluate each cell's update by the same expression, so the result is
+    bit-identical to the single calls (checked in the tests) and does not depend on the
+    thread count. A work item builds its coefficients just before its call.
+    """
+    from . import _kernels as kern
+    B = len(stencils)
+    ny, nx = grid.ny, grid.nx
+    ny2, nx2 = ny + 2, nx + 2
+    fly0_pad = np.zeros((ny2, nx2))
+    fly0_pad[1:-1, 1:-1] = fly0.reshape(ny, nx)
+    out = np.empty((grid.size, B))
+    nb_ = kern.BATCH
+    threads = max(1, int(threads))
+    n_chunks = B // nb_ if ny2 * nx2 <= CHUNK_MAX_CELLS else 0
+    if n_chunks < threads:       # too few chunks to keep every thread busy: single calls
+        n_chunks = 0
+    items = [list(range(c * nb_, (c + 1) * nb_)) for c in range(n_chunks)]
+    items += [[b] for b in range(n_chunks * nb_, B)]
+
+    def run_item(idx):
+        if len(idx) == 1:
+            b = idx[0]
+            C = np.stack(euler_coefficients(grid, stencils[b], k_fly, dt))
+            S = np.zeros((2, ny2, nx2))
+            S[0] = fly0_pad
+            acc = kern.euler_single(C, S, n_steps)
+            out[:, b] = acc[1:-1, 1:-1].reshape(-1)
+            return
+        C = np.empty((7, ny2, nx2, nb_))
+        for k, b in enumerate(idx):
+            C[..., k] = np.stack(euler_coefficients(grid, stencils[b], k_fly, dt))
+        S = np.zeros((2, ny2, nx2, nb_))
+        S[0] = fly0_pad[:, :, None]
+        acc = kern.euler_batch(C.reshape(7, ny2, nx2 * nb_), S.reshape(2, ny2, nx2 * nb_), n_steps)
+        out[:, idx] = acc.reshape(ny2, nx2, nb_)[1:-1, 1:-1, :].reshape(-1, nb_)
+
+    threads = min(threads, len(items))
+    if threads > 1:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            list(pool.map(run_item, items))
+    else:
+        for it in items:
+            run_item(it)
+    return out
+
+
+def run_euler_numba_batch_padded(grid, stencils, k_fly, fly0, n_steps, dt, threads=1) -> np.ndarray:
+    """The previous batch path (kept for ``pollinate bench``): ``acc`` (m, B) as
+    :func:`run_euler_numba_batch`, computed by the B = 16 kernel
+    :func:`hive_supervisor.macro._kernels.euler_batch`.
 
     Chunks of :data:`hive_supervisor.macro._kernels.BATCH` sets (the last padded with
     inert all-zero sets), run on ``threads`` threads (the kernel releases the GIL;

@@ -22,7 +22,8 @@ from bee_agent.params import SortieParams
 from .assembly import rate_matrix
 from .grid import CellGrid, build_grid
 from .integrators import (BACKENDS, INTEGRATORS, euler_coefficients, euler_step_matrix, numba_available,
-                          positivity_substeps, run_euler_numba, run_euler_numba_batch, run_euler_numpy,
+                          positivity_substeps, run_euler_numba, run_euler_numba_batch,
+                          run_euler_numba_batch_padded, run_euler_numpy,
                           run_expm)
 from .rates import SCHEMES, Stencil, transfer_rates
 
@@ -212,9 +213,10 @@ class MacroModel:
         return self.simulate(params, n_robots).visits
 
     def sortie_visits_batch(self, params_list, n_robots) -> np.ndarray:
-        """:meth:`sortie_visits` for each parameter set, (B, M). With the numba Euler
-        backend all sets advance together in one compiled loop (batch innermost), in
-        chunks on ``threads`` threads (the result does not depend on the thread count)."""
+        """:meth:`sortie_visits` for each parameter set, (B, M), bit-identical to the single
+        calls. With the numba Euler backend the sets run as compiled single-set calls on
+        ``threads`` threads (any batch size costs at most its single calls; the result
+        does not depend on the thread count)."""
         params_list = [self._params(p) for p in params_list]
         B = len(params_list)
         if B == 0:
@@ -229,11 +231,14 @@ class MacroModel:
             out[idx] = self._batch_numba([params_list[b] for b in idx], n_robots, nsub)
         return out
 
-    def _batch_numba(self, plist, n_robots, nsub):
+    def _batch_numba(self, plist, n_robots, nsub, padded=False):
+        """Visits (B, M) of sets needing ``nsub`` sub-steps; ``padded=True`` uses the old
+        16-wide padded kernel (for ``pollinate bench`` only)."""
         dt = self.dt / nsub
         n_steps = self.steps_per_sortie * nsub
         sts = [self.stencil(p) for p in plist]
-        acc = run_euler_numba_batch(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
+        run = run_euler_numba_batch_padded if padded else run_euler_numba_batch
+        acc = run(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
                                     threads=self.threads)                  # (M_int, B)
         kh = np.stack([st.k_hov for st in sts], axis=-1)
         vis = (dt * kh * acc).T

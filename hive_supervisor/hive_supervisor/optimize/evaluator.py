@@ -20,9 +20,11 @@ class Evaluator:
     """Single-sortie macro visits with an evaluation counter (the budget's unit).
 
     Results are cached by the exact parameter vector, and a cache hit is free.
+    Two or more uncached sets are solved by :meth:`MacroModel.sortie_visits_batch`
+    (threaded single-set calls, bit-identical to one call each), fewer one at a time.
     """
 
-    def __init__(self, model, n_robots: int, *, shared_k_hov: bool = True, batch_min: int = 12):
+    def __init__(self, model, n_robots: int, *, shared_k_hov: bool = True, batch_min: int = 2):
         self.model = model
         self.n_robots = int(n_robots)
         self.count = 0

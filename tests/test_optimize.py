@@ -295,3 +295,87 @@ def test_default_budgets_scale_with_the_sorties_planned(small):
     assert Planner(small, optimizer="adjoint", budget=77).budget_for(5) == 77
     with pytest.raises(ValueError, match="optimizer"):
         Planner(small, optimizer="simplex")
+
+
+# ------------------------------------------------------------------------------ closed-loop reuse, time limit
+def test_reuse_library_computes_the_library_once_per_key_and_matches_a_fresh_computation(small):
+    """reuse_library: the second plan (another sortie, other visits so far, same drift) reuses the
+    library, which is exactly the maps of the stream SeedSequence(seed, (0, 1)) computed afresh;
+    a new drift estimate gets a library of its own."""
+    from hive_supervisor.optimize import library_points
+
+    pl = Planner(small, optimizer="adjoint", budget=80, seed=2, robots=300, reuse_library=True)
+    m = small.layout.num_cells
+    p1 = pl.plan(np.zeros(m), 1, sortie_index=1)
+    assert pl.last_info["library_reused"] is False and pl.last_info["evaluations"] <= 80 + 8
+    (key, entry), = pl._libraries.items()
+    lib_params, lib_maps = entry["library"]
+    assert len(lib_params) == key[-1] == 20
+    sp = ParamSpace(small)
+    rng = np.random.default_rng(np.random.SeedSequence(entropy=2, spawn_key=(0, 1)))
+    fresh = [sp.to_params(u, r) for u, r in library_points(sp, 20, rng)]
+    assert [p.to_vector().tolist() for p in fresh] == [p.to_vector().tolist() for p in lib_params]
+    assert np.array_equal(lib_maps, np.stack([pl.model().sortie_visits(p, 300) for p in fresh]))
+    assert len(entry["warm"][0]) > 0                       # the refined maps are kept for the next plans
+    visits = pl.last_maps[0]
+    p2 = pl.plan(visits, 1, sortie_index=2)
+    assert pl.last_info["library_reused"] is True
+    assert pl.last_info["evaluations"] <= 80 - 20 + 8       # the library's share was not re-spent
+    assert p2 != p1
+    pl.plan(visits, 1, sortie_index=3, drift=(0.5, -0.5))
+    assert pl.last_info["library_reused"] is False and len(pl._libraries) == 2
+    # without the option every sortie draws its own library (today's behaviour)
+    pl0 = Planner(small, optimizer="adjoint", budget=80, seed=2, robots=300)
+    a = pl0.plan(np.zeros(m), 1, sortie_index=1)
+    assert not pl0._libraries and "library_reused" not in pl0.last_info
+    assert [p.to_vector().tolist() for p in a] == [
+        p.to_vector().tolist() for p in Planner(small, optimizer="adjoint", budget=80, seed=2, robots=300)
+        .plan(np.zeros(m), 1, sortie_index=1)]
+
+
+def test_library_cache_is_bounded(small):
+    pl = Planner(small, optimizer="adjoint", budget=40, seed=0, robots=300, reuse_library=True,
+                 library_cache_size=2, warm_entries=5)
+    m = small.layout.num_cells
+    for j, d in enumerate([(0.0, 0.0), (0.1, 0.0), (0.2, 0.0), (0.2, 0.0)]):
+        pl.plan(np.zeros(m), 1, sortie_index=j + 1, drift=d)
+        assert len(pl._libraries) <= 2
+        assert all(len(e["warm"][0]) <= 5 and e["warm"][1].shape[0] == len(e["warm"][0])
+                   for e in pl._libraries.values())
+    assert pl.last_info["library_reused"] is True
+    assert [k[0] for k in pl._libraries] == [(0.1, 0.0), (0.2, 0.0)]
+
+
+@pytest.mark.parametrize("optimizer", OPTIMIZERS)
+def test_plan_time_limit_returns_the_best_plan_so_far(small, optimizer):
+    """A plan stopped by plan_time_limit is a valid plan within the bounds, after far fewer
+    evaluations than its budget (the budget would take a minute)."""
+    pl = Planner(small, optimizer=optimizer, budget=40000, seed=0, robots=300, plan_time_limit=0.3)
+    out = pl.plan(np.zeros(small.layout.num_cells), 2, sortie_index=1)
+    info = pl.last_info
+    assert info["time_limited"] is True and info["plan_time_limit"] == 0.3
+    assert 0 < info["evaluations"] < 20000
+    assert len(out) == 2
+    for p in out:
+        p.check(num_rows=3, bounds=small.bounds)
+    assert info["best_f"] == pytest.approx(Objective(small.layout, "f2", "cumulative", 2).value(pl.last_maps))
+    with pytest.raises(ValueError, match="plan_time_limit"):
+        Planner(small, plan_time_limit=0)
+
+
+def test_evaluator_cache_is_bounded_by_its_memory_limit(small):
+    """cache_bytes bounds the visit maps kept (LRU); a dropped map is recomputed (and counted),
+    bit-identical; within the limit a repeat is free."""
+    m = macro(small)
+    M = small.layout.num_cells
+    ev = Evaluator(m, 300, cache_bytes=3 * 8 * M)
+    assert ev.cache_entries == 3
+    ps = [SortieParams(2.0 + k, 4.0, [0.5], -10.0, 20.0, 1) for k in range(5)]
+    first = ev.visits(ps)
+    assert ev.count == 5 and len(ev._cache) == 3
+    again = ev.visits(ps[3:])                 # still cached: free
+    assert ev.count == 5
+    old = ev.visits(ps[:1])                   # dropped: recomputed
+    assert ev.count == 6 and len(ev._cache) == 3
+    assert np.array_equal(old[0], first[0]) and np.array_equal(again, first[3:])
+    assert Evaluator(m, 300).cache_entries == 256 * 2 ** 20 // (8 * M)

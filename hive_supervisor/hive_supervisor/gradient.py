@@ -37,6 +37,10 @@ try:  # numba is a project requirement; the numpy fallback is slow but exact
 except Exception:  # pragma: no cover - depends on the environment
     _nb = None
 
+POOL_BYTES = 256 * 2 ** 20
+"""Memory limit of the state buffers a :class:`SortieAdjoint` keeps for reuse (bytes; at the
+paper's field 8 buffers of 24 MB, none at 100x where one stored forward pass is 2.1 GB)."""
+
 GRADIENT_COST = 4
 """Cost of one forward-with-states + adjoint pass, in units of one macro sortie evaluation
 (measured 3.5-4.5x on the 2-core machine: forward ~1.5x, backward ~2.5x)."""
@@ -289,7 +293,7 @@ class SortieAdjoint:
         g_int = m.grid.to_internal(g)
         g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
         P = bwd(a, cW, cE, cS, cN, kf, kh, F, np.ascontiguousarray(kh * g_pad))
-        if len(self._pool) < 8:
+        if (len(self._pool) + 1) * F.nbytes <= POOL_BYTES:
             self._pool.append(F)     # reuse the state buffer (avoids page faults on 24 MB)
         cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
         S0, SE, SW, SN, SS, SH = (cut(P[k]) for k in range(6))

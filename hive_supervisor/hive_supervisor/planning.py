@@ -21,19 +21,19 @@ DEFAULT_OPTIMIZER = "adjoint"
 
 def build_planner(scenario, *, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0, scheme="paper",
                   accounting="cumulative", robots=None, optimizer_options=None, progress=None,
-                  target_margin=0.0) -> Planner:
+                  target_margin=0.0, reuse_library=False, plan_time_limit=None) -> Planner:
     """The planner alone (see :class:`hive_supervisor.optimize.Planner`)."""
     if isinstance(optimizer, str) and optimizer not in OPTIMIZERS:
         raise ValueError(f"optimizer: expected one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
     return Planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme, accounting=accounting,
                    robots=robots, optimizer_options=optimizer_options, progress=progress,
-                   target_margin=target_margin)
+                   target_margin=target_margin, reuse_library=reuse_library, plan_time_limit=plan_time_limit)
 
 
 def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0,
                    wind_estimation=False, scheme="paper", accounting="cumulative", horizon="single",
                    robots=None, optimizer_options=None, estimator_scheme=None, progress=None,
-                   target_margin=0.0) -> SortieStrategy:
+                   target_margin=0.0, reuse_library=False, plan_time_limit=None) -> SortieStrategy:
     """A :class:`SortieStrategy` for ``scenario``.
 
     Parameters
@@ -54,6 +54,9 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
     estimator_scheme : macro scheme of the wind fit (default: the planner's ``scheme``).
     progress : optional callable(evaluations, best_f) for progress display.
     target_margin : plan against the targets raised by this fraction (default 0).
+    reuse_library : adjoint only: one single-sortie library per drift estimate shared by the
+        closed-loop plans, plus warm starts (default False; other parameters when True).
+    plan_time_limit : seconds per plan, then the best plan so far (default None: no limit).
     """
     mode = strategy or scenario.objective.strategy
     if mode not in MODES:
@@ -62,7 +65,8 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         raise ValueError(f"horizon: expected one of {', '.join(HORIZONS)}, got {horizon!r}")
     planner = build_planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme,
                             accounting=accounting, robots=robots, optimizer_options=optimizer_options,
-                            progress=progress, target_margin=target_margin)
+                            progress=progress, target_margin=target_margin, reuse_library=reuse_library,
+                            plan_time_limit=plan_time_limit)
     estimator = None
     if wind_estimation:
         if mode != "closed":
@@ -74,6 +78,10 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
                 "estimator_scheme": (estimator_scheme or scheme) if wind_estimation else None,
                 "accounting": accounting, "horizon": horizon, "robots": planner.robots,
                 "metric": planner.metric, "target_margin": float(target_margin)}
+    if reuse_library:
+        settings["reuse_library"] = True
+    if plan_time_limit is not None:
+        settings["plan_time_limit"] = float(plan_time_limit)
     return SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
                           predictor=planner.predict, settings=settings)
 

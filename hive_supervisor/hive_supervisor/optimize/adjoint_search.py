@@ -93,7 +93,7 @@ class AdjointSearch:
         for round_ in range(max(1, self.row_rounds)):
             for wfrac in self.widths:
                 width = self._width(objective, wfrac)
-                if evaluator.count + n * GRADIENT_COST > budget_end:
+                if evaluator.spent(n * GRADIENT_COST, budget_end):
                     return U, R
                 U = self._lbfgs(space, evaluator, objective, U, R, width, budget_end, record)
             if round_ + 1 < self.row_rounds or self.row_rounds == 1:
@@ -107,7 +107,7 @@ class AdjointSearch:
         best = {"s": -np.inf, "z": U.ravel().copy()}
 
         def fun(z):
-            if evaluator.count + per_call > budget_end:
+            if evaluator.spent(per_call, budget_end):
                 raise _BudgetExhausted
             Z = np.clip(z.reshape(n, d), 0.0, 1.0)
             plist = [space.to_params(Z[j], R[j]) for j in range(n)]
@@ -138,7 +138,7 @@ class AdjointSearch:
         rows = space.rows
         R = R.copy()
         for j in range(n):
-            if evaluator.count + rows.size > budget_end:
+            if evaluator.spent(rows.size, budget_end):
                 break
             plist = [space.to_params(U[i], R[i]) for i in range(n)]
             maps = np.array(evaluator.visits(plist))
@@ -162,7 +162,7 @@ class AdjointSearch:
         best = {"s": -np.inf, "p": None, "v": None, "u": None}
 
         def fun(z):
-            if evaluator.count + GRADIENT_COST > budget_end:
+            if evaluator.spent(GRADIENT_COST, budget_end):
                 raise _BudgetExhausted
             z = np.clip(z, 0.0, 1.0)
             p = space.to_params(z, r)
@@ -208,10 +208,10 @@ class AdjointSearch:
         polish_budget = int(self.polish * (budget_end - evaluator.count)) if n > 1 else 0
         block_end = budget_end - polish_budget
         cycle = 0
-        while evaluator.count + 2 * GRADIENT_COST <= block_end:
+        while not evaluator.spent(2 * GRADIENT_COST, block_end):
             width = self._width(objective, self.widths[min(cycle, len(self.widths) - 1)])
             for j in range(n):
-                if evaluator.count + 2 * GRADIENT_COST > block_end:
+                if evaluator.spent(2 * GRADIENT_COST, block_end):
                     break
                 maps = lib.maps[idx]
                 V_rest = objective.total(maps) - w[j] * maps[j]
@@ -228,7 +228,7 @@ class AdjointSearch:
                     # the neighbouring rows of the refined sortie (cheap discrete moves)
                     for dr in (-1, 1):
                         r2 = p.switch_row + dr
-                        if space.r_lo <= r2 <= space.r_hi and evaluator.count + 1 <= block_end:
+                        if space.r_lo <= r2 <= space.r_hi and not evaluator.spent(1, block_end):
                             u2, _ = space.from_params(p)
                             p2 = space.to_params(u2, r2)
                             lib.append(p2, evaluator.visits([p2])[0])
@@ -244,8 +244,9 @@ class AdjointSearch:
                 idx = list(combos[0][1])
             record([lib.params[i] for i in idx], lib.maps[idx])
             cycle += 1
+        self._last_library = lib
         lib_params = lib.params
-        if polish_budget > 0 and evaluator.count + n * GRADIENT_COST * 2 <= budget_end:
+        if polish_budget > 0 and not evaluator.spent(n * GRADIENT_COST * 2, budget_end):
             U = np.stack([space.from_params(lib_params[i])[0] for i in idx])
             R = np.array([lib_params[i].switch_row for i in idx], dtype=int)
             width = self._width(objective, self.widths[-1])
@@ -253,11 +254,37 @@ class AdjointSearch:
             self._lbfgs(space, evaluator, objective, U, R, width, budget_end, record)
 
     # ---- driver ----------------------------------------------------------------------
+    @staticmethod
+    def _compute_library(params, evaluator, progress, start, best, first):
+        """Maps of ``params`` in batches of 64; stops at the time limit (after one batch when
+        ``first``, so that a plan always has a library). Returns (params done, maps)."""
+        maps = []
+        chunk = 64
+        done = 0
+        for k in range(0, len(params), chunk):
+            if (k > 0 or not first) and evaluator.past_deadline():
+                break
+            maps.append(evaluator.visits(params[k:k + chunk]))
+            done = min(k + chunk, len(params))
+            if progress is not None:
+                progress(evaluator.count - start, best["f"])
+        m = evaluator.model.layout.num_cells
+        return list(params[:done]), (np.concatenate(maps) if maps else np.zeros((0, m)))
+
     def run(self, space: ParamSpace, evaluator: Evaluator, objective: Objective, budget: int, rng,
-            progress=None, library_rng=None) -> dict:
+            progress=None, library_rng=None, library=None, warm=None, initial=None) -> dict:
+        """Plan ``objective.n`` sorties within ``budget`` evaluations (and the evaluator's
+        time limit, if set). ``library`` = (params, maps): a quasi-random library computed
+        before with the same space, model and ``library_rng`` stream (its evaluations are
+        charged to the budget as if recomputed, so the refinement gets the same share);
+        ``warm`` = (params, maps): entries added to the library for free (the refined maps
+        of earlier plans with the same model); ``initial``: parameter sets prepended to the
+        library and evaluated (default the ``initial`` option). The result's ``library``
+        holds the quasi-random library and ``refined`` the entries the search added."""
         n = objective.n
         start = evaluator.count
         budget_end = start + int(budget)
+        initial = self.initial if initial is None else initial
         trace = []
         best = {"f": -np.inf, "params": None, "maps": None}
 
@@ -272,17 +299,29 @@ class AdjointSearch:
 
         record.stage = "library"
         lib_size = max(2 * n, int(self.library_fraction * budget))
-        pts = self.library_points(space, lib_size, library_rng if library_rng is not None else rng)
-        lib_params = [space.to_params(u, r) for u, r in pts]
-        if self.initial:
-            lib_params = [p.for_rows(space.num_rows) for p in self.initial] + lib_params
-        lib_maps = []
-        chunk = 64
-        for k in range(0, len(lib_params), chunk):
-            lib_maps.append(evaluator.visits(lib_params[k:k + chunk]))
-            if progress is not None:
-                progress(evaluator.count - start, best["f"])
-        lib_maps = np.concatenate(lib_maps)
+        if library is not None:
+            base_params, base_maps = list(library[0]), np.asarray(library[1])
+            budget_end -= len(base_params)
+            if len(base_params) < lib_size:      # a library cut by a time limit: compute the rest
+                pts = self.library_points(space, lib_size, library_rng if library_rng is not None else rng)
+                rest = [space.to_params(u, r) for u, r in pts[len(base_params):]]
+                more_p, more_m = self._compute_library(rest, evaluator, progress, start, best, first=False)
+                base_params += more_p
+                base_maps = np.concatenate([base_maps] + ([more_m] if len(more_p) else []))
+        else:
+            pts = self.library_points(space, lib_size, library_rng if library_rng is not None else rng)
+            base_params, base_maps = self._compute_library([space.to_params(u, r) for u, r in pts], evaluator,
+                                                           progress, start, best, first=True)
+        lib_params, lib_maps = list(base_params), base_maps
+        if initial:
+            init = [p.for_rows(space.num_rows) for p in initial]
+            lib_params = init + lib_params
+            lib_maps = np.concatenate([evaluator.visits(init), lib_maps])
+        if warm is not None and len(warm[0]):
+            lib_params = lib_params + list(warm[0])
+            lib_maps = np.concatenate([lib_maps, np.asarray(warm[1])])
+        n_start = len(lib_params)
+        self._last_library = None
         record.stage = "combination"
         width0 = self._width(objective, self.widths[0])
         combos = self.combine(objective, lib_maps, rng, width0)
@@ -298,6 +337,9 @@ class AdjointSearch:
                 U = np.stack([space.from_params(lib_params[i])[0] for i in idx])
                 R = np.array([lib_params[i].switch_row for i in idx], dtype=int)
                 self.refine(space, evaluator, objective, U, R, share_end, record)
+        lib = self._last_library
+        refined = (lib.params[n_start:], lib.maps[n_start:].copy()) if lib is not None else ([], None)
         return {"params": best["params"], "maps": best["maps"], "best_f": best["f"], "trace": trace,
+                "library": (base_params, base_maps), "refined": refined,
                 "library_size": len(lib_params), "combination_f": float(objective.value(lib_maps[list(combos[0][1])])),
                 "mode": self.mode}

@@ -9,6 +9,9 @@ evaluations, never in wall time, so that results do not depend on the machine.
 
 from __future__ import annotations
 
+import time
+from collections import OrderedDict
+
 import numpy as np
 
 from bee_agent.params import SortieParams
@@ -16,22 +19,46 @@ from bee_agent.params import SortieParams
 from ..gradient import GRADIENT_COST, SortieAdjoint
 
 
+CACHE_BYTES = 256 * 2 ** 20
+"""Default memory limit of an :class:`Evaluator`'s cache of visit maps (bytes)."""
+
+
 class Evaluator:
     """Single-sortie macro visits with an evaluation counter (the budget's unit).
 
-    Results are cached by the exact parameter vector, and a cache hit is free.
+    Results are cached by the exact parameter vector, and a cache hit is free. The cache is
+    bounded (least recently used maps dropped first) to ``cache_bytes`` of visit maps
+    (default :data:`CACHE_BYTES`, 256 MiB: 38,000 maps at the paper's field, more than any
+    default budget, so nothing is dropped there; 380 at the 100x field); a dropped map
+    that is asked for again is recomputed and counted again.
     Two or more uncached sets are solved by :meth:`MacroModel.sortie_visits_batch`
     (threaded single-set calls, bit-identical to one call each), fewer one at a time.
     """
 
-    def __init__(self, model, n_robots: int, *, shared_k_hov: bool = True, batch_min: int = 2):
+    def __init__(self, model, n_robots: int, *, shared_k_hov: bool = True, batch_min: int = 2,
+                 cache_bytes: int = None):
         self.model = model
         self.n_robots = int(n_robots)
         self.count = 0
         self.batch_min = int(batch_min)
-        self._cache = {}
+        self.cache_bytes = int(CACHE_BYTES if cache_bytes is None else cache_bytes)
+        self.cache_entries = max(1, self.cache_bytes // (8 * max(1, model.layout.num_cells)))
+        """Most visit maps the cache holds (``cache_bytes`` / bytes per map)."""
+        self._cache = OrderedDict()
         self._adjoint = None
         self.shared_k_hov = shared_k_hov
+        self.deadline = None
+        """``time.perf_counter()`` value after which :meth:`spent` reports the budget spent
+        (a planning time limit; ``None``: evaluations only)."""
+
+    def past_deadline(self) -> bool:
+        """True once the planning time limit (:attr:`deadline`) has passed."""
+        return self.deadline is not None and time.perf_counter() >= self.deadline
+
+    def spent(self, cost, budget_end) -> bool:
+        """Whether ``cost`` more evaluations would pass ``budget_end``, or the time limit has
+        passed (the optimisers then stop and return their best so far)."""
+        return self.count + cost > budget_end or self.past_deadline()
 
     @staticmethod
     def _key(p: SortieParams):
@@ -42,10 +69,12 @@ class Evaluator:
         out = [None] * len(params_list)
         todo = []
         for k, p in enumerate(params_list):
-            hit = self._cache.get(self._key(p))
+            key = self._key(p)
+            hit = self._cache.get(key)
             if hit is None:
                 todo.append(k)
             else:
+                self._cache.move_to_end(key)
                 out[k] = hit
         if todo:
             plist = [params_list[k] for k in todo]
@@ -57,9 +86,15 @@ class Evaluator:
             for k, v in zip(todo, maps):
                 v = np.asarray(v, dtype=float)
                 v.setflags(write=False)
-                self._cache[self._key(params_list[k])] = v
+                self._remember(self._key(params_list[k]), v)
                 out[k] = v
         return np.stack(out) if out else np.zeros((0, self.model.layout.num_cells))
+
+    def _remember(self, key, v):
+        self._cache[key] = v
+        self._cache.move_to_end(key)
+        while len(self._cache) > self.cache_entries:
+            self._cache.popitem(last=False)
 
     @property
     def adjoint(self) -> SortieAdjoint:
@@ -72,7 +107,9 @@ class Evaluator:
         self.count += 1
         v, state = self.adjoint.forward(p)
         v.setflags(write=False)
-        self._cache.setdefault(self._key(p), v)
+        key = self._key(p)
+        if key not in self._cache:
+            self._remember(key, v)
         return v, state
 
     def backward(self, state, dL_dV):

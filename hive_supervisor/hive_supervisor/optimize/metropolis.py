@@ -88,7 +88,8 @@ class Metropolis:
         accepted = 0
         t_start = time.perf_counter()
         for k in range(iters):
-            if self.time_limit is not None and time.perf_counter() - t_start > self.time_limit:
+            if (self.time_limit is not None and time.perf_counter() - t_start > self.time_limit) \
+                    or evaluator.past_deadline():
                 iters = k
                 break
             T = temperature(self.schedule, k, iters, objective.metric)

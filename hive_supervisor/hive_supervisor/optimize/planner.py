@@ -21,6 +21,7 @@ setting ``last_info = {evaluations, wall_time, trace, best_f, ...}``.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 
 import numpy as np
 
@@ -40,6 +41,10 @@ sortie planned: 3000 for the adjoint search on the paper's 3-sortie open-loop ca
 
 DEFAULT_BUDGET = {k: 3 * v for k, v in DEFAULT_BUDGET_PER_SORTIE.items()}
 """Default budgets of a 3-sortie plan (the paper's open-loop cases)."""
+
+
+MODEL_CACHE_SIZE = 8
+"""Macro models a :class:`Planner` keeps (one per drift estimate, least recently used dropped)."""
 
 
 def default_budget(optimizer: str, n_sorties: int) -> int:
@@ -77,11 +82,30 @@ class Planner:
     target_margin : plan against the targets raised by this fraction (default 0: the
         scenario's targets; e.g. 0.08 buys robustness to the macro/micro mismatch and the
         within-row spread that f3, an L1 objective, otherwise splits half below target)
+    reuse_library : adjoint optimiser only (default False: every plan draws and computes its
+        own library, today's results). True: closed-loop plans share one quasi-random
+        single-sortie library, drawn from the stream ``SeedSequence(seed, spawn_key=(0, 1))``
+        for every sortie and computed once per :meth:`library_key` (drift estimate, scheme,
+        integrator, backend, scenario and field, robots, bounds, seed, library size): a
+        sortie's macro visit map does not depend on the earlier sorties (the model is linear
+        and every sortie starts at the hive), only the objective does. Its evaluations are
+        charged to each plan's budget as if recomputed. Warm start: the maps the previous
+        plans refined (same key) join the library for free, and with a new key the previous
+        plan's parameters are evaluated and prepended. Changes the parameters (another library
+        stream), hence an option.
+    plan_time_limit : seconds (default None: evaluations only). A plan stops when it is
+        reached and returns the best plan found so far (the quasi-random library is cut
+        after its first batch of 64 at the limit; with ``reuse_library`` the next plans
+        complete it); the result then depends on the machine's speed.
+    library_cache_size : libraries kept (least recently used dropped; default 4), each
+        about ``library size x M x 8`` bytes, plus their warm-start entries (at most
+        ``warm_entries``, default 256, per library).
     """
 
     def __init__(self, scenario, *, optimizer="adjoint", budget=None, seed=0, scheme="paper",
                  accounting="cumulative", metric=None, robots=None, optimizer_options=None, progress=None,
-                 integrator="euler", backend="auto", target_margin=0.0):
+                 integrator="euler", backend="auto", target_margin=0.0, reuse_library=False,
+                 plan_time_limit=None, library_cache_size=4, warm_entries=256):
         self.scenario = scenario
         self.target_margin = float(target_margin)
         self.layout = scenario.layout
@@ -101,19 +125,32 @@ class Planner:
         self.backend = backend
         self.progress = progress
         self.last_info: dict = {}
-        self._models = {}
+        self._models = OrderedDict()
         self.total_evaluations = 0
+        self.reuse_library = bool(reuse_library)
+        self.plan_time_limit = None if plan_time_limit is None else float(plan_time_limit)
+        if self.plan_time_limit is not None and not self.plan_time_limit > 0:
+            raise ValueError(f"plan_time_limit: expected a positive number of seconds, got {plan_time_limit!r}")
+        self.library_cache_size = max(1, int(library_cache_size))
+        self.warm_entries = max(0, int(warm_entries))
+        self._libraries = OrderedDict()     # library_key -> {"library": (params, maps), "warm": (params, maps)}
+        self._last_plan = None
 
     def budget_for(self, n_sorties: int) -> int:
         """The evaluation budget of a plan of ``n_sorties`` sorties."""
         return self.budget if self.budget is not None else default_budget(self.optimizer_name, n_sorties)
 
     def model(self, drift=None):
-        """The macro model the hive plans with (cached per drift)."""
+        """The macro model the hive plans with (cached per drift, the last
+        :data:`MODEL_CACHE_SIZE` drifts)."""
         from ..macro import MacroModel
 
         key = (0.0, 0.0) if drift is None else (float(drift[0]), float(drift[1]))
-        if key not in self._models:
+        if key in self._models:
+            self._models.move_to_end(key)
+        else:
+            while len(self._models) >= MODEL_CACHE_SIZE:
+                self._models.popitem(last=False)
             sw = self.scenario.swarm
             self._models[key] = MacroModel(self.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration,
                                            dt=sw.dt, scheme=self.scheme, integrator=self.integrator,
@@ -124,26 +161,60 @@ class Planner:
         """Macro prediction of one sortie's visits (the strategy's ``predictor``)."""
         return self.model(drift).sortie_visits(params.for_rows(self.layout.num_rows), self.robots)
 
+    def library_key(self, drift, budget: int, n_sorties: int = 1) -> tuple:
+        """What a plan's quasi-random library depends on (``reuse_library``): the drift
+        estimate, scheme, integrator, backend, scenario and field, robots, bounds, seed and
+        library size (from the budget and ``library_fraction``) -- not the sortie index nor
+        the visits so far."""
+        d = (0.0, 0.0) if drift is None else (float(drift[0]), float(drift[1]))
+        sw = self.scenario.swarm
+        lib_size = max(2 * int(n_sorties), int(self.optimizer.library_fraction * int(budget)))
+        bounds = tuple(sorted((k, tuple(np.ravel(v).tolist())) for k, v in self.scenario.bounds.items()))
+        return (d, self.scheme, self.integrator, self.backend, self.scenario.name, self.layout.num_cells,
+                float(sw.k_fly), float(sw.sortie_duration), float(sw.dt), self.robots, bounds,
+                bool(self.space.shared_k_hov), self.seed, lib_size)
+
     def plan(self, initial_visits, n_sorties, *, sortie_index=1, drift=None) -> list:
         t0 = time.perf_counter()
         rng = sortie_rng(self.seed, sortie_index)
         model = self.model(drift)
         evaluator = Evaluator(model, self.robots, shared_k_hov=self.space.shared_k_hov)
+        if self.plan_time_limit is not None:
+            evaluator.deadline = t0 + self.plan_time_limit
         objective = Objective(self.layout, self.metric, self.accounting, n_sorties, initial_visits,
                               target_scale=1.0 + self.target_margin)
         kwargs = {}
-        if isinstance(self.optimizer, AdjointSearch):
-            kwargs["library_rng"] = np.random.default_rng(
-                np.random.SeedSequence(entropy=self.seed, spawn_key=(int(sortie_index), 1)))
         budget = self.budget_for(n_sorties)
+        entry = None
+        reuse = self.reuse_library and isinstance(self.optimizer, AdjointSearch)
+        if isinstance(self.optimizer, AdjointSearch):
+            lib_stream = (0, 1) if reuse else (int(sortie_index), 1)
+            kwargs["library_rng"] = np.random.default_rng(
+                np.random.SeedSequence(entropy=self.seed, spawn_key=lib_stream))
+        if reuse:
+            key = self.library_key(drift, budget, n_sorties)
+            entry = self._libraries.get(key)
+            if entry is not None:
+                self._libraries.move_to_end(key)
+                kwargs["library"] = entry["library"]
+                kwargs["warm"] = entry["warm"]
+            elif self._last_plan is not None:
+                kwargs["initial"] = list(self._last_plan)
         res = self.optimizer.run(self.space, evaluator, objective, budget, rng, progress=self.progress,
                                  **kwargs)
+        if reuse:
+            self._store_library(key, entry, res)
         params = [p.for_rows(self.layout.num_rows) for p in res["params"]]
+        self._last_plan = params
         for p in params:
             p.check(num_rows=self.layout.num_rows, bounds=self.scenario.bounds, dt=self.scenario.swarm.dt)
         maps = evaluator.visits(params)
         self.total_evaluations += evaluator.count
-        info = {k: v for k, v in res.items() if k not in ("params", "maps")}
+        info = {k: v for k, v in res.items() if k not in ("params", "maps", "library", "refined")}
+        if reuse:
+            info.update(library_reused=entry is not None, libraries_cached=len(self._libraries))
+        if self.plan_time_limit is not None:
+            info.update(plan_time_limit=self.plan_time_limit, time_limited=evaluator.past_deadline())
         info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=budget,
                     wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
                     n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],
@@ -154,3 +225,24 @@ class Planner:
         self.last_info = info
         self.last_maps = maps
         return params
+
+    def _store_library(self, key, entry, res):
+        """Keep the plan's quasi-random library under ``key`` (also a part of it cut by the
+        time limit: the next plan with the key computes the rest) and add the refined maps to
+        the key's warm-start entries (the newest :attr:`warm_entries` kept)."""
+        lib_params, lib_maps = res["library"]
+        if entry is None:
+            entry = {"warm": ([], np.zeros((0, np.asarray(lib_maps).shape[1])))}
+            self._libraries[key] = entry
+            while len(self._libraries) > self.library_cache_size:
+                self._libraries.popitem(last=False)
+        if "library" not in entry or len(lib_params) > len(entry["library"][0]):
+            maps = np.array(lib_maps)
+            maps.setflags(write=False)
+            entry["library"] = (list(lib_params), maps)
+        r_params, r_maps = res["refined"]
+        if len(r_params) and self.warm_entries:
+            w_params = (list(entry["warm"][0]) + list(r_params))[-self.warm_entries:]
+            w_maps = np.concatenate([entry["warm"][1], r_maps])[-self.warm_entries:]
+            w_maps.setflags(write=False)
+            entry["warm"] = (w_params, w_maps)

@@ -51,6 +51,13 @@ def add_parser(sub):
     p.add_argument("--target-margin", type=float, default=0.0, metavar="FRAC",
                    help="plan against the targets raised by FRAC (e.g. 0.08); metrics are always reported "
                         "against the scenario's own targets (default 0)")
+    p.add_argument("--reuse-library", action="store_true",
+                   help="adjoint, closed loop: compute the single-sortie library once per drift estimate and "
+                        "reuse it (and the maps refined before) in later sorties; another library stream, so "
+                        "other parameters than without it")
+    p.add_argument("--plan-time-limit", type=float, default=None, metavar="SECONDS",
+                   help="stop each plan after SECONDS and use its best plan so far (default: no limit; "
+                        "results then depend on the machine's speed)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(run=run)
@@ -111,7 +118,8 @@ class Progress:
 def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=None, seed=0, wind_estimation=False,
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
-                      estimator_scheme=None, target_margin=0.0) -> dict:
+                      estimator_scheme=None, target_margin=0.0, reuse_library=False,
+                      plan_time_limit=None) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
@@ -136,7 +144,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     strat = build_strategy(scenario, strategy=mode, optimizer=optimizer, budget=budget, seed=seed,
                            wind_estimation=wind_estimation, scheme=scheme, accounting=accounting, horizon=horizon,
                            robots=n, optimizer_options=optimizer_options, progress=prog,
-                           estimator_scheme=estimator_scheme, target_margin=target_margin)
+                           estimator_scheme=estimator_scheme, target_margin=target_margin,
+                           reuse_library=reuse_library, plan_time_limit=plan_time_limit)
     t0 = time.perf_counter()
     if mode == "open":
         params = strat.open_loop_plan()
@@ -198,11 +207,14 @@ def run(args) -> int:
         raise ValueError("--validation-runs must be >= 0 (0: no micro validation)")
     if not -0.5 < args.target_margin < 2.0:
         raise ValueError("--target-margin must lie in (-0.5, 2)")
+    if args.plan_time_limit is not None and not args.plan_time_limit > 0:
+        raise ValueError("--plan-time-limit must be > 0 seconds")
     res = optimize_scenario(scenario, strategy=mode, optimizer=args.optimizer, budget=args.budget, seed=args.seed,
                             wind_estimation=args.wind_estimation, scheme=args.scheme, accounting=args.accounting,
                             horizon=args.horizon, robots=args.robots, shards=args.shards,
                             validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
-                            target_margin=args.target_margin)
+                            target_margin=args.target_margin, reuse_library=args.reuse_library,
+                            plan_time_limit=args.plan_time_limit)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")
@@ -210,6 +222,9 @@ def run(args) -> int:
     if "closed_loop" in res:
         c = res["closed_loop"]["final_micro_metrics"]
         print(f"  closed loop, micro (recorded): f1={c['f1']:.4f} f2={c['f2']:.4f} f3={c['f3']:.1f}")
+        pw = [s["plan_wall_time"] for s in res["closed_loop"]["sorties"] if s.get("plan_wall_time") is not None]
+        if pw:
+            print(f"  planning per sortie: mean {sum(pw) / len(pw):.2f} s, max {max(pw):.2f} s")
         for s in res["closed_loop"]["sorties"]:
             if s["drift_estimate"] is not None:
                 print(f"    sortie {s['sortie']}: drift estimate ({s['drift_estimate'][0]:.2f}, "

@@ -379,3 +379,56 @@ def test_evaluator_cache_is_bounded_by_its_memory_limit(small):
     assert ev.count == 6 and len(ev._cache) == 3
     assert np.array_equal(old[0], first[0]) and np.array_equal(again, first[3:])
     assert Evaluator(m, 300).cache_entries == 256 * 2 ** 20 // (8 * M)
+
+
+# ------------------------------------------------------------------------------ checkpointed adjoint
+@pytest.mark.parametrize("segment", [True, 7, 1, 600])
+@pytest.mark.parametrize("scheme,shared", [("paper", True), ("fine", False)])
+def test_checkpointed_adjoint_equals_stored_and_finite_differences(small, segment, scheme, shared):
+    """Checkpointing (states every K steps, segments recomputed backwards) gives exactly the
+    stored version's visits and gradient, for segment lengths dividing the steps or not, and
+    matches central finite differences of the macro model."""
+    m = macro(small, scheme=scheme, drift=(0.5, -0.7))
+    q = small.layout.num_rows
+    p = P0 if not shared else P0.__class__(P0.speed, P0.diffusion, [0.9] * q, P0.beacon_x, P0.beacon_y, 2)
+    target = small.layout.target_visits_per_cell
+    stored = SortieAdjoint(m, 300, shared_k_hov=shared, checkpoint=False)
+    ck = SortieAdjoint(m, 300, shared_k_hov=shared, checkpoint=segment)
+    T = m.steps_per_sortie * m.substeps(p)
+    K = ck.segment_length(T)
+    assert stored.segment_length(T) == 0 and K == (int(np.ceil(np.sqrt(T))) if segment is True else segment)
+    v0 = m.sortie_visits(p, 300)
+    _, dS = surrogate("f2", v0, target, width=3.0)
+    v_s, g_s = stored.value_and_grad(p, dS)
+    v_c, state = ck.forward(p)
+    kind, _, CK, K2, _ = state[4]
+    assert kind == "checkpoints" and K2 == K and CK.shape[0] == -(-T // K)
+    g_c = ck.backward(state, dS)
+    assert np.array_equal(v_c, v_s) and np.array_equal(g_c, g_s)
+    x0 = continuous_vector(p, shared)
+    for k in range(x0.size):
+        h = 1e-4 * max(1.0, abs(x0[k]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[k] += h
+        xm[k] -= h
+        L = lambda x: surrogate("f2", m.sortie_visits(params_from_continuous(x, p.switch_row, q), 300), target,
+                                width=3.0)[0]
+        fd = (L(xp) - L(xm)) / (2 * h)
+        assert g_c[k] == pytest.approx(fd, rel=2e-4, abs=1e-7 * (1 + abs(fd))), (k, g_c[k], fd)
+
+
+def test_checkpoint_auto_memory(small, uniform):
+    """'auto' stores at the paper's field (24 MB) and checkpoints when the stored pass passes
+    STORE_BYTES; checkpoint state is O(sqrt(T)) grids."""
+    from hive_supervisor.gradient import STORE_BYTES
+    m = macro(uniform)
+    T = m.steps_per_sortie
+    assert SortieAdjoint(m, 1500).segment_length(T) == 0
+    assert T * 27 * 37 * 8 <= STORE_BYTES
+    big = MacroModel.from_scenario(__import__("field_world.scenario", fromlist=["x"]).load_scenario("field-16x"))
+    K = SortieAdjoint(big, 24000).segment_length(big.steps_per_sortie)
+    assert K == 55                                    # ceil(sqrt(3000))
+    grids = 2 * (-(-big.steps_per_sortie // K)) + K    # checkpoints (fly, hover) + one segment
+    assert grids < big.steps_per_sortie / 15
+    with pytest.raises(ValueError, match="checkpoint"):
+        SortieAdjoint(m, 1500, checkpoint="sometimes")

@@ -21,7 +21,19 @@ Within one sortie the parameters are constant and the macro-continuous model
 
 ``r_v`` is discrete and has no gradient; callers enumerate or perturb it.
 
-The cost of one gradient is about four forward evaluations (:data:`GRADIENT_COST`).
+Checkpointing (``SortieAdjoint(..., checkpoint=...)``): instead of all ``T`` flying
+populations (``T x (ny+2)(nx+2)`` numbers: 24 kB per cell at 3000 steps, 2.1 GB at the
+100x field) the forward pass keeps the full state (fly, hover) every ``K`` steps
+(``K = ceil(sqrt(T))`` by default), and the backward pass recomputes each segment of
+``K`` steps from its checkpoint, last segment first: memory ``(2 T/K + K)`` grids, i.e.
+O(sqrt(T)) x cells (about 165 grids instead of 3000 at T = 3000), for one more forward
+pass. The recomputed segment is the same arithmetic as the stored pass, so the visits
+and gradients are bit-identical to the stored version (checked in the tests).
+``checkpoint="auto"`` (default) stores when the stored pass fits in
+:data:`STORE_BYTES` and checkpoints otherwise.
+
+The cost of one gradient is about four forward evaluations (:data:`GRADIENT_COST`; five
+with checkpointing, but the budget unit stays the same so that results do not depend on it).
 The continuous parameters are ordered ``[v, D, k_hov (1 shared or Q per row), x_B, y_B]``
 (see :func:`continuous_vector`).
 """
@@ -36,6 +48,10 @@ try:  # numba is a project requirement; the numpy fallback is slow but exact
     import numba as _nb
 except Exception:  # pragma: no cover - depends on the environment
     _nb = None
+
+STORE_BYTES = 256 * 2 ** 20
+"""``checkpoint="auto"``: the largest stored forward pass (bytes) before checkpointing is
+used instead (the paper's field stores 24 MB; 16x 340 MB and 100x 2.1 GB checkpoint)."""
 
 POOL_BYTES = 256 * 2 ** 20
 """Memory limit of the state buffers a :class:`SortieAdjoint` keeps for reuse (bytes; at the
@@ -178,6 +194,80 @@ if _nb is not None:
             L0, L1 = L1, L0
         return P
 
+    @_nb.njit(cache=True, nogil=True, fastmath=True)
+    def _forward_ckpt_c(C, S_init, n_steps, K, CK):  # pragma: no cover - compiled
+        """The recursion of :func:`_forward_store_c` from the state ``S_init`` (2, ny+2, nx+2)
+        keeping the state at steps 0, K, 2K, ... in ``CK`` (n_seg, 2, ny+2, nx+2) instead of
+        every ``fly_n``; returns the sum of the flying populations."""
+        _, ny2, nx2 = C.shape
+        S0 = S_init.copy()
+        S1 = np.zeros((2, ny2, nx2))
+        acc = np.zeros((ny2, nx2))
+        for n in range(n_steps):
+            if n % K == 0:
+                CK[n // K] = S0
+            for iy in range(1, ny2 - 1):
+                for ix in range(1, nx2 - 1):
+                    f = S0[0, iy, ix]
+                    h = S0[1, iy, ix]
+                    S1[0, iy, ix] = (C[0, iy, ix] * f + C[1, iy, ix] * S0[0, iy, ix - 1]
+                                     + C[2, iy, ix] * S0[0, iy, ix + 1] + C[3, iy, ix] * S0[0, iy - 1, ix]
+                                     + C[4, iy, ix] * S0[0, iy + 1, ix] + C[5, iy, ix] * h)
+                    S1[1, iy, ix] = h - C[5, iy, ix] * h + C[6, iy, ix] * f
+                for ix in range(1, nx2 - 1):
+                    acc[iy, ix] += S0[0, iy, ix]
+            S0, S1 = S1, S0
+        return acc
+
+    @_nb.njit(cache=True, nogil=True, fastmath=True)
+    def _segment_c(C, S_init, n_steps, F):  # pragma: no cover - compiled
+        """``n_steps`` steps of the recursion from the state ``S_init``, filling ``F[k]``
+        (interior cells) with the flying populations of step k (the recomputation of one
+        checkpointed segment; the same arithmetic as :func:`_forward_store_c`)."""
+        _, ny2, nx2 = C.shape
+        S0 = S_init.copy()
+        S1 = np.zeros((2, ny2, nx2))
+        for n in range(n_steps):
+            for iy in range(1, ny2 - 1):
+                for ix in range(1, nx2 - 1):
+                    f = S0[0, iy, ix]
+                    h = S0[1, iy, ix]
+                    S1[0, iy, ix] = (C[0, iy, ix] * f + C[1, iy, ix] * S0[0, iy, ix - 1]
+                                     + C[2, iy, ix] * S0[0, iy, ix + 1] + C[3, iy, ix] * S0[0, iy - 1, ix]
+                                     + C[4, iy, ix] * S0[0, iy + 1, ix] + C[5, iy, ix] * h)
+                    S1[1, iy, ix] = h - C[5, iy, ix] * h + C[6, iy, ix] * f
+                for ix in range(1, nx2 - 1):
+                    F[n, iy, ix] = S0[0, iy, ix]
+            S0, S1 = S1, S0
+
+    @_nb.njit(cache=True, nogil=True, fastmath=True)
+    def _backward_seg_c(C, F, n_steps, gk, L, P):  # pragma: no cover - compiled
+        """The sweep of :func:`_backward_c` over one segment (``F[n_steps-1]`` down to
+        ``F[0]``), continuing from the adjoint ``L`` (2, ny+2, nx+2) and the sums ``P``
+        (both updated in place)."""
+        _, ny2, nx2 = C.shape
+        L0 = L.copy()
+        L1 = np.zeros((2, ny2, nx2))
+        for n in range(n_steps - 1, -1, -1):
+            for iy in range(1, ny2 - 1):
+                for ix in range(1, nx2 - 1):
+                    f = F[n, iy, ix]
+                    P[0, iy, ix] += L0[0, iy, ix] * f
+                    P[1, iy, ix] += L0[0, iy, ix + 1] * f
+                    P[2, iy, ix] += L0[0, iy, ix - 1] * f
+                    P[3, iy, ix] += L0[0, iy + 1, ix] * f
+                    P[4, iy, ix] += L0[0, iy - 1, ix] * f
+                    P[5, iy, ix] += L0[1, iy, ix] * f
+                for ix in range(1, nx2 - 1):
+                    lc = L0[0, iy, ix]
+                    lh = L0[1, iy, ix]
+                    L1[0, iy, ix] = (C[0, iy, ix] * lc + C[1, iy, ix + 1] * L0[0, iy, ix + 1]
+                                     + C[2, iy, ix - 1] * L0[0, iy, ix - 1] + C[3, iy + 1, ix] * L0[0, iy + 1, ix]
+                                     + C[4, iy - 1, ix] * L0[0, iy - 1, ix] + C[6, iy, ix] * lh + gk[iy, ix])
+                    L1[1, iy, ix] = C[5, iy, ix] * lc + (1.0 - C[5, iy, ix]) * lh
+            L0, L1 = L1, L0
+        L[:, :, :] = L0
+
     def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None):
         C = np.ascontiguousarray(np.stack([a, cW, cE, cS, cN, kf, kh]))
         if F is None or F.shape != (n_steps,) + a.shape:
@@ -204,7 +294,7 @@ class SortieAdjoint:
     """
 
     def __init__(self, model, n_robots: int, *, shared_k_hov: bool = True, backend: str = "auto",
-                 fd_steps: dict | None = None):
+                 fd_steps: dict | None = None, checkpoint="auto"):
         if getattr(model, "integrator", "euler") != "euler":
             raise ValueError("SortieAdjoint: the adjoint is of the explicit-Euler recursion "
                              "(model.integrator must be 'euler')")
@@ -222,6 +312,12 @@ class SortieAdjoint:
         q = self.layout.num_rows
         self.names = continuous_names(q, self.shared_k_hov)
         self._pool = []
+        if not (checkpoint in ("auto", None, False, True) or (isinstance(checkpoint, int) and checkpoint >= 1)):
+            raise ValueError(f"checkpoint: expected 'auto', True, False or a segment length >= 1, got {checkpoint!r}")
+        self.checkpoint = checkpoint
+        """``"auto"`` (checkpoint when the stored pass would exceed :data:`STORE_BYTES`), ``True``
+        (segments of ``ceil(sqrt(T))`` steps), ``False``/``None`` (store every step) or a
+        segment length in steps. Checkpointing needs the numba backend (numpy: stored)."""
 
     # -------------------------------------------------------------------------------
     def _kernels(self):
@@ -270,11 +366,34 @@ class SortieAdjoint:
                         (sp_.k_hov - sm_.k_hov) / (2 * h)))
         return out
 
+    def segment_length(self, n_steps: int) -> int:
+        """Steps per checkpointed segment for a sortie of ``n_steps`` steps (0: store every step)."""
+        if self.backend != "numba" or self.checkpoint in (None, False):
+            return 0
+        if self.checkpoint == "auto":
+            if n_steps * (self.model.ny + 2) * (self.model.nx + 2) * 8 <= STORE_BYTES:
+                return 0
+            return int(np.ceil(np.sqrt(n_steps)))
+        if self.checkpoint is True:
+            return int(np.ceil(np.sqrt(n_steps)))
+        return min(int(self.checkpoint), max(1, n_steps))
+
     def forward(self, params: SortieParams):
-        """Forward pass: ``(visits (M,), state)``; ``state`` feeds :meth:`backward`."""
+        """Forward pass: ``(visits (M,), state)``; ``state`` feeds :meth:`backward` (every
+        step's flying population, or checkpoints: see :meth:`segment_length`)."""
         fwd, _ = self._kernels()
         m = self.model
         p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
+        K = self.segment_length(n_steps)
+        if K:
+            C = np.ascontiguousarray(np.stack(coeffs))
+            S_init = np.zeros((2,) + fly0.shape)
+            S_init[0] = fly0
+            CK = np.empty(((n_steps + K - 1) // K, 2) + fly0.shape)
+            acc_pad = _forward_ckpt_c(C, S_init, n_steps, K, CK)
+            acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
+            visits = m.aggregate(dt * st.k_hov * acc)
+            return visits, (p, st, dt, coeffs, ("checkpoints", C, CK, K, n_steps), acc)
         buf = self._pool.pop() if self._pool else None
         F, acc_pad = fwd(*coeffs, fly0, n_steps, buf)
         acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
@@ -292,9 +411,20 @@ class SortieAdjoint:
         g = np.asarray(dL_dV, dtype=float).reshape(-1)
         g_int = m.grid.to_internal(g)
         g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
-        P = bwd(a, cW, cE, cS, cN, kf, kh, F, np.ascontiguousarray(kh * g_pad))
-        if (len(self._pool) + 1) * F.nbytes <= POOL_BYTES:
-            self._pool.append(F)     # reuse the state buffer (avoids page faults on 24 MB)
+        gk = np.ascontiguousarray(kh * g_pad)
+        if isinstance(F, tuple):      # checkpoints: recompute each segment, last first
+            _, C, CK, K, n_steps = F
+            L = np.zeros((2,) + a.shape)
+            P = np.zeros((6,) + a.shape)
+            Fseg = np.empty((K,) + a.shape)
+            for seg in range(CK.shape[0] - 1, -1, -1):
+                ns = min(K, n_steps - seg * K)
+                _segment_c(C, CK[seg], ns, Fseg)
+                _backward_seg_c(C, Fseg, ns, gk, L, P)
+        else:
+            P = bwd(a, cW, cE, cS, cN, kf, kh, F, gk)
+            if (len(self._pool) + 1) * F.nbytes <= POOL_BYTES:
+                self._pool.append(F)     # reuse the state buffer (avoids page faults on 24 MB)
         cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
         S0, SE, SW, SN, SS, SH = (cut(P[k]) for k in range(6))
         # sensitivities to the stencil entries: rate i->j moves dt*rate*fly_n[i] from i to j

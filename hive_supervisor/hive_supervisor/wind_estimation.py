@@ -19,6 +19,8 @@ uploaded. The estimate is a deterministic function of its inputs.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -58,26 +60,28 @@ class DriftEstimator:
         self.evaluations = 0
         self.last_info: dict = {}
         self._mask = self.layout.flower_mask
+        self._lock = threading.Lock()
 
-    def _model(self, drift):
+    def _model(self, drift, threads=None):
         from .macro import MacroModel
 
         sw = self.scenario.swarm
         return MacroModel(self.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt,
-                          scheme=self.scheme, drift=(float(drift[0]), float(drift[1])), backend=self.backend)
+                          scheme=self.scheme, drift=(float(drift[0]), float(drift[1])), backend=self.backend,
+                          threads=threads)
 
-    def predict(self, params_list, drift) -> np.ndarray:
-        """Macro visits (B, M) of each sortie under ``drift``."""
-        model = self._model(drift)
+    def predict(self, params_list, drift, threads=None) -> np.ndarray:
+        """Macro visits (B, M) of each sortie under ``drift`` (a threaded batch, bit-identical
+        to one call per sortie)."""
+        model = self._model(drift, threads)
         q = self.layout.num_rows
         plist = [p.for_rows(q) for p in params_list]
-        self.evaluations += len(plist)
-        if len(plist) >= 12:
-            return model.sortie_visits_batch(plist, self.robots)
-        return np.stack([model.sortie_visits(p, self.robots) for p in plist])
+        with self._lock:
+            self.evaluations += len(plist)
+        return model.sortie_visits_batch(plist, self.robots)
 
-    def residuals(self, params_list, uploads, drift) -> np.ndarray:
-        pred = self.predict(params_list, drift)[:, self._mask].ravel()
+    def residuals(self, params_list, uploads, drift, threads=None) -> np.ndarray:
+        pred = self.predict(params_list, drift, threads)[:, self._mask].ravel()
         obs = uploads[:, self._mask].ravel()
         s = 1.0
         if self.fit_scale:
@@ -106,6 +110,15 @@ class DriftEstimator:
             starts = [(float(a), float(b)) for a in axis for b in axis]
         else:
             starts = [(0.0, 0.0)]
+        # the grid's residuals on every core (one start per thread; each a deterministic function of w)
+        import os
+        from concurrent.futures import ThreadPoolExecutor
+        workers = min(len(starts), os.cpu_count() or 1)
+        if workers > 1:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                rs = list(pool.map(lambda w: self.residuals(params_list, uploads, w, threads=1) / norm, starts))
+            for w, r in zip(starts, rs):
+                cache.setdefault((round(float(w[0]), 12), round(float(w[1]), 12)), r)
         costs = [float(res(w) @ res(w)) for w in starts]
         w0 = np.array(starts[int(np.argmin(costs))])
         fit = least_squares(res, w0, bounds=([-self.limit] * 2, [self.limit] * 2), method="trf",

@@ -95,7 +95,7 @@ class Planner:
         stream), hence an option.
     plan_time_limit : seconds (default None: evaluations only). A plan stops when it is
         reached and returns the best plan found so far (the quasi-random library is cut
-        after its first batch of 64 at the limit; with ``reuse_library`` the next plans
+        after its first batch of 16 at the limit; with ``reuse_library`` the next plans
         complete it); the result then depends on the machine's speed.
     library_cache_size : libraries kept (least recently used dropped; default 4), each
         about ``library size x M x 8`` bytes, plus their warm-start entries (at most

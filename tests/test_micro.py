@@ -400,3 +400,44 @@ def test_wind_moves_paper_field_visits_south(uniform):
     assert y1 < y0 - 10.0, (y0, y1)
     south = yc < 50
     assert windy[south].sum() / windy.sum() > calm[south].sum() / calm.sum() + 0.2
+
+
+# ---------------------------------------------------------------------------------------
+# robots in blocks (one sortie on every core)
+# ---------------------------------------------------------------------------------------
+@needs_numba
+@pytest.mark.parametrize("boundary", ["unbounded", "absorbing"])
+def test_blocks_are_deterministic_for_any_thread_count_and_match_numpy(boundary):
+    """blocks=B: the same visits and robots for 1, 2 or 3 threads, equal to the numpy reference
+    flown with the same block streams; block b flies shard_share(n, b, B) robots from the stream
+    (seed, sortie, run, shard, b); unblocked results (blocks=None) are not those."""
+    from swarm_sim.micro import block_seed_sequence
+
+    sc = load_scenario("wind")
+    p = TABLE2[0]
+    kw = dict(seed=9, sortie_index=2, run_index=1, shard_index=1, shard_count=2, return_positions=True)
+    B = 3
+    runs = [MicroModel.from_scenario(sc, blocks=B, boundary=boundary, backend="numba").simulate(p, 901, threads=t, **kw)
+            for t in (1, 2, 3)]
+    ref = MicroModel.from_scenario(sc, blocks=B, boundary=boundary, backend="numpy").simulate(p, 901, threads=2, **kw)
+    for r in runs + [ref]:
+        assert r.n_robots == 450 and r.n_flying + r.n_hovering + r.n_lost == 450
+        for k in ("visits", "x", "y", "state", "x0", "y0"):
+            assert np.array_equal(getattr(r, k), getattr(runs[0], k)), k
+    # block 1 is its own stream: an unblocked model flying that block's robots from it
+    one = MicroModel.from_scenario(sc, boundary=boundary, backend="numba")
+    rng = np.random.Generator(np.random.PCG64(block_seed_sequence(9, 2, 1, 1, 1)))
+    v1, x1, *_ = one._fly(p.for_rows(sc.layout.num_rows), shard_share(450, 1, B), rng, one.steps, False)
+    assert np.array_equal(runs[0].x[150:300], x1)
+    plain = MicroModel.from_scenario(sc, boundary=boundary).simulate(p, 901, **kw)
+    assert not np.array_equal(plain.visits, runs[0].visits)
+    assert runs[0].visits.sum() == pytest.approx(plain.visits.sum(), rel=0.1)   # same law, other draws
+
+
+def test_blocks_option_is_validated():
+    sc = load_scenario("uniform")
+    for bad in (0, -2, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="blocks"):
+            MicroModel.from_scenario(sc, blocks=bad)
+    with pytest.raises(ValueError, match="threads"):
+        MicroModel.from_scenario(sc, blocks=2).simulate(TABLE2[0], 10, seed=0, threads=0)

@@ -58,6 +58,7 @@ valid) sample from an unsharded one with the same seed.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,6 +107,15 @@ def sortie_seed_sequence(seed, sortie_index=1, run_index=0, shard_index=0) -> np
 def make_rng(seed, sortie_index=1, run_index=0, shard_index=0) -> np.random.Generator:
     """The ``Generator(PCG64)`` of one (sortie, run, shard)."""
     return np.random.Generator(np.random.PCG64(sortie_seed_sequence(seed, sortie_index, run_index, shard_index)))
+
+
+def block_seed_sequence(seed, sortie_index=1, run_index=0, shard_index=0, block_index=0) -> np.random.SeedSequence:
+    """``SeedSequence(entropy=seed, spawn_key=(sortie_index, run_index, shard_index, block_index))``:
+    the stream of robot block ``block_index`` of a (sortie, run, shard) when the model flies
+    its robots in blocks (``MicroModel(..., blocks=B)``); distinct from the unblocked
+    stream :func:`sortie_seed_sequence` (a 3-element spawn key)."""
+    return np.random.SeedSequence(entropy=int(seed), spawn_key=(int(sortie_index), int(run_index),
+                                                                int(shard_index), int(block_index)))
 
 
 # ---------------------------------------------------------------------------------------
@@ -167,10 +177,20 @@ class MicroModel:
         with numpy's PCG64 and ziggurat inline (:mod:`swarm_sim._micro_kernels`).
         ``auto``: ``numba`` if it imports, else ``numpy``. Both give bit-identical
         results.
+    blocks : int or None
+        ``None`` (default): a shard's robots draw from one stream ``(seed, sortie, run,
+        shard)`` (:func:`make_rng`) and fly on one core -- every existing result. ``B >= 1``:
+        the shard's robots are split into ``B`` blocks (block ``b`` flies
+        ``shard_share(n, b, B)`` robots, the shard's robots ``sum_{c<b} n_c ..`` in order)
+        and block ``b`` draws from its own stream ``SeedSequence(seed, spawn_key=(sortie,
+        run, shard, b))`` (:func:`block_seed_sequence`); robots never interact, so blocks
+        fly independently on ``threads`` threads (:meth:`simulate`) and their visit counts
+        are summed (exact: integer counts). The result depends on ``B`` (other streams than
+        unblocked) but not on the thread count.
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, wind=(0.0, 0.0),
-                 boundary="unbounded", backend="auto"):
+                 boundary="unbounded", backend="auto", blocks=None):
         if boundary not in BOUNDARIES:
             raise ValueError(f"boundary: expected one of {BOUNDARIES}, got {boundary!r}")
         if backend not in BACKENDS:
@@ -190,6 +210,9 @@ class MicroModel:
         self.wind = finite_vector2((0.0, 0.0) if wind is None else wind, "wind")
         self.boundary = boundary
         self.backend = backend
+        if blocks is not None and (isinstance(blocks, bool) or int(blocks) != blocks or int(blocks) < 1):
+            raise ValueError(f"blocks: expected None or an integer >= 1, got {blocks!r}")
+        self.blocks = None if blocks is None else int(blocks)
 
     @classmethod
     def from_scenario(cls, scenario, **kw) -> "MicroModel":
@@ -205,19 +228,74 @@ class MicroModel:
 
     # -----------------------------------------------------------------------------------
     def simulate(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,
-                 shard_count=1, return_positions=False, steps=None) -> SortieResult:
+                 shard_count=1, return_positions=False, steps=None, threads=None) -> SortieResult:
         """Simulate this shard's robots for one sortie and return a :class:`SortieResult`.
 
         ``params`` is a :class:`bee_agent.params.SortieParams` (a shared ``k_hov`` is
         expanded to every row). ``n_robots`` is the whole swarm's ``N``; this shard flies
         :func:`shard_share` ``(N, shard_index, shard_count)`` of them. ``steps``
-        overrides the number of steps (default ``round(t_s / dt)``).
+        overrides the number of steps (default ``round(t_s / dt)``). With ``blocks`` set
+        (see the class), the blocks fly on ``threads`` threads (default: every core; the
+        numba kernel releases the GIL; the result does not depend on ``threads``).
         """
         lay = self.layout
         params = params.for_rows(lay.num_rows)
         n = shard_share(n_robots, shard_index, shard_count)
         n_steps = self.steps if steps is None else int(steps)
-        rng = make_rng(seed, sortie_index, run_index, shard_index)
+        if self.blocks is None:
+            rng = make_rng(seed, sortie_index, run_index, shard_index)
+            visits, x, y, state, x0, y0 = self._fly(params, n, rng, n_steps, return_positions)
+        else:
+            visits, x, y, state, x0, y0 = self._fly_blocks(params, n, seed, sortie_index, run_index, shard_index,
+                                                           n_steps, return_positions, threads)
+        res = SortieResult(
+            visits=visits, n_robots=n,
+            n_flying=int(np.count_nonzero(state == FLYING)),
+            n_hovering=int(np.count_nonzero(state == HOVERING)),
+            n_lost=int(np.count_nonzero(state == LOST)),
+            steps=n_steps, t_simulated=n_steps * self.dt, backend=self.backend,
+            sortie_index=int(sortie_index), run_index=int(run_index),
+            shard_index=int(shard_index), shard_count=int(shard_count))
+        if return_positions:
+            res.x0, res.y0, res.x, res.y, res.state = x0, y0, x, y, state
+        return res
+
+    def _fly_blocks(self, params, n, seed, sortie_index, run_index, shard_index, n_steps, return_positions,
+                    threads):
+        """The shard's ``n`` robots in :attr:`blocks` blocks, each with its own stream; the
+        blocks' visits summed and their robots concatenated in block order."""
+        B = self.blocks
+        sizes = [shard_share(n, b, B) for b in range(B)]
+        outs = [None] * B
+
+        def fly(b):
+            rng = np.random.Generator(np.random.PCG64(block_seed_sequence(seed, sortie_index, run_index,
+                                                                          shard_index, b)))
+            outs[b] = self._fly(params, sizes[b], rng, n_steps, return_positions)
+
+        threads = (os.cpu_count() or 1) if threads is None else int(threads)
+        if threads < 1:
+            raise ValueError(f"threads: must be >= 1, got {threads}")
+        threads = min(threads, B) if self.backend == "numba" else 1
+        if threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                list(pool.map(fly, range(B)))
+        else:
+            for b in range(B):
+                fly(b)
+        visits = outs[0][0].copy()
+        for o in outs[1:]:
+            visits += o[0]
+        cat = lambda k: np.concatenate([o[k] for o in outs])  # noqa: E731
+        x0 = cat(4) if return_positions else None
+        y0 = cat(5) if return_positions else None
+        return visits, cat(1), cat(2), cat(3), x0, y0
+
+    def _fly(self, params, n, rng, n_steps, return_positions):
+        """``n`` robots from the hive for ``n_steps`` steps drawing from ``rng``: returns
+        (visits, x, y, state, x0, y0)."""
+        lay = self.layout
         table = hover_probability_per_cell(lay, params.hover_rate_per_row, self.dt)
         switch_x = lay.switch_x(params.switch_row)
         sigma = math.sqrt(2.0 * params.diffusion * self.dt)
@@ -263,18 +341,7 @@ class MicroModel:
             hid, hx, hy = h_id[:nh], h_x[:nh], h_y[:nh]
         x[fid], y[fid], state[fid] = fx, fy, FLYING
         x[hid], y[hid], state[hid] = hx, hy, HOVERING
-
-        res = SortieResult(
-            visits=visits, n_robots=n,
-            n_flying=int(np.count_nonzero(state == FLYING)),
-            n_hovering=int(np.count_nonzero(state == HOVERING)),
-            n_lost=int(np.count_nonzero(state == LOST)),
-            steps=n_steps, t_simulated=n_steps * self.dt, backend=self.backend,
-            sortie_index=int(sortie_index), run_index=int(run_index),
-            shard_index=int(shard_index), shard_count=int(shard_count))
-        if return_positions:
-            res.x0, res.y0, res.x, res.y, res.state = x0, y0, x, y, state
-        return res
+        return visits, x, y, state, x0, y0
 
     def _run_numpy(self, rng, x, y, state, fid, visits, n_steps, sigma, params, switch_x, table,
                    absorbing):
@@ -316,10 +383,11 @@ class MicroModel:
 
     # -----------------------------------------------------------------------------------
     def run_sortie(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,
-                   shard_count=1) -> np.ndarray:
-        """Visits per cell, (M,) float64 of integer counts, of this shard's robots."""
+                   shard_count=1, threads=None) -> np.ndarray:
+        """Visits per cell, (M,) float64 of integer counts, of this shard's robots (``threads``:
+        see :meth:`simulate`; used only with ``blocks``)."""
         return self.simulate(params, n_robots, seed=seed, sortie_index=sortie_index, run_index=run_index,
-                             shard_index=shard_index, shard_count=shard_count).visits
+                             shard_index=shard_index, shard_count=shard_count, threads=threads).visits
 
     def run_sortie_sharded(self, params, n_robots, *, seed, sortie_index=1, shard_count=1,
                            run_index=0) -> np.ndarray:

@@ -196,3 +196,23 @@ def test_bench_rows_are_consistent_across_backends():
     assert all(math.isfinite(b) for b in growth_by_backend(rows).values())
     table = format_table(rows)
     assert "cost growth time ~ N^b" in table and "paper Table I" in table
+
+
+def test_scale_bench_rows_measure_new_and_old_paths_on_the_same_work():
+    """The --scale cases on small sizes: every batch row has the old padded path beside the new
+    one and the batch equals the single calls bit for bit; the blocked micro sortie gives the
+    same visits on every thread count; the planning rows compare the three planner settings."""
+    from hive_supervisor.bench_macro import bench_batches, bench_planning, format_scale_tables
+    from swarm_sim.bench_micro import bench_blocks, format_blocks_table
+
+    batches = bench_batches(sizes=(1, 3), repeats=1, threads=2)
+    assert [r["case"] for r in batches] == ["uniform: batch of 1, per set", "uniform: batch of 3, per set"]
+    assert all(r["bit_identical"] and r["old_padded_ms"] > 0 and r["new_ms"] > 0 for r in batches)
+    planning = bench_planning(sorties=2, budget=24, time_limit=0.5)
+    assert [r["case"].split(", ")[-1] for r in planning] == [
+        "today (default)", "reuse_library", "reuse_library + plan_time_limit=0.5"]
+    assert all(0 <= r["f2"] <= 1 and r["evaluations"] > 0 for r in planning)
+    assert "old pad16" in format_scale_tables(batches, [], planning)
+    blocks = bench_blocks(n_robots=3000, steps=20, blocks=3, threads=2)
+    assert blocks[-1]["same_as_1_thread"] is True and len(blocks) == 3
+    assert "blocks=3, 2 threads" in format_blocks_table(blocks)

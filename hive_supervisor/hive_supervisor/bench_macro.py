@@ -108,6 +108,126 @@ def bench_macro(*, repeats=5, batch=64, scenario="uniform", schemes=SCHEMES, qui
     return rows
 
 
+# ------------------------------------------------------------------------------------
+# issue 13: batch sizes, field sizes, checkpointed adjoint, closed-loop planning per sortie
+# ------------------------------------------------------------------------------------
+def _peak_rss_mib() -> float:
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def bench_batches(*, scenario="uniform", sizes=(1, 3, 16, 64), repeats=3, threads=None) -> list:
+    """Per-set time of a batch of each size: the batch path (``threads``, default every core,
+    and 1 thread) beside the old path padded to 16 and the single calls, all in this process.
+    Each row also checks that the batch equals the single calls bit for bit."""
+    from field_world.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    n = sc.swarm.robots
+    cores = int(threads or os.cpu_count() or 1)
+    m_all = MacroModel.from_scenario(sc, threads=cores)
+    m_one = MacroModel.from_scenario(sc, threads=1)
+    rows = []
+    for B in sizes:
+        plist = [m_all._params(p) for p in _random_params(sc, B, seed=B)]
+        singles = np.stack([m_one.sortie_visits(p, n) for p in plist])
+        t_single = _best(lambda: [m_one.sortie_visits(p, n) for p in plist], repeats) / B
+        t_new = _best(lambda: m_all.sortie_visits_batch(plist, n), repeats) / B
+        t_new1 = _best(lambda: m_one.sortie_visits_batch(plist, n), repeats) / B
+        t_old = _best(lambda: m_all._batch_numba(plist, n, 1, padded=True), repeats) / B
+        same = bool(np.array_equal(m_all.sortie_visits_batch(plist, n), singles))
+        rows.append({"case": f"{scenario}: batch of {B}, per set", "single_ms": 1e3 * t_single,
+                     "new_ms": 1e3 * t_new, "new_1thread_ms": 1e3 * t_new1, "old_padded_ms": 1e3 * t_old,
+                     "threads": cores, "bit_identical": same})
+    return rows
+
+
+def bench_fields(*, scenarios=("uniform", "field-16x", "field-100x"), repeats=1) -> list:
+    """One macro sortie (numba Euler, paper scheme) per field, and one adjoint gradient with
+    the forward pass stored beside the checkpointed one (time, and the state's memory)."""
+    from field_world.scenario import load_scenario
+    from .gradient import SortieAdjoint, surrogate
+
+    rows = []
+    for name in scenarios:
+        sc = load_scenario(name)
+        n = sc.swarm.robots
+        m = MacroModel.from_scenario(sc, threads=1)
+        p = m._params(_random_params(sc, 1, seed=3)[0])
+        t = _best(lambda: m.sortie_visits(p, n), repeats)
+        row = {"case": f"{name}: one macro sortie", "cells": sc.layout.num_cells, "sortie_s": t}
+        v = m.sortie_visits(p, n)
+        _, dS = surrogate("f2", v, sc.layout.target_visits_per_cell, width=5.0)
+        T = m.steps_per_sortie
+        cells_pad = (m.nx + 2) * (m.ny + 2)
+        for label, ck in (("stored", False), ("checkpointed", True)):
+            adj = SortieAdjoint(m, n, checkpoint=ck)
+            K = adj.segment_length(T)
+            grids = T if K == 0 else 2 * (-(-T // K)) + K
+            if K == 0 and T * cells_pad * 8 > 2 ** 30:     # would not fit beside the rest: not run
+                row[f"grad_{label}_s"] = None
+            else:
+                row[f"grad_{label}_s"] = _best(lambda: adj.value_and_grad(p, dS), repeats)
+            row[f"grad_{label}_mib"] = grids * cells_pad * 8 / 2 ** 20
+        rows.append(row)
+    return rows
+
+
+def bench_planning(*, scenario="wind", sorties=3, budget=1500, time_limit=1.0, seed=0) -> list:
+    """Closed-loop planning per sortie (the macro model stands in for the swarm's uploads):
+    today's planner, ``reuse_library=True`` and ``reuse_library`` + ``plan_time_limit``, in this
+    process. Rows: mean / max planning seconds per sortie and the predicted f1, f2 after the
+    last sortie."""
+    from field_world.scenario import load_scenario
+    from .optimize import Planner
+
+    sc = load_scenario(scenario)
+    rows = []
+    for label, kw in (("today (default)", {}), ("reuse_library", {"reuse_library": True}),
+                      (f"reuse_library + plan_time_limit={time_limit:g}",
+                       {"reuse_library": True, "plan_time_limit": time_limit})):
+        pl = Planner(sc, optimizer="adjoint", budget=budget, seed=seed, **kw)
+        visits = np.zeros(sc.layout.num_cells)
+        times, evals = [], 0
+        for j in range(1, sorties + 1):
+            t0 = time.perf_counter()
+            params = pl.plan(visits, 1, sortie_index=j)
+            times.append(time.perf_counter() - t0)
+            evals += pl.last_info["evaluations"]
+            visits = visits + pl.predict(params[0])
+        from . import metrics
+        f = metrics.all_metrics(visits, sc.layout.target_visits_per_cell)
+        rows.append({"case": f"{scenario}: plan per sortie, {label}", "mean_s": float(np.mean(times)),
+                     "max_s": float(np.max(times)), "evaluations": evals, "f1": float(f["f1"]),
+                     "f2": float(f["f2"]), "sorties": sorties, "budget": budget})
+    return rows
+
+
+def format_scale_tables(batches, fields, planning) -> str:
+    """The rows of :func:`bench_batches`, :func:`bench_fields` and :func:`bench_planning` as text."""
+    out = []
+    if batches:
+        out.append(f"{'batch (ms per set)':<34} {'single':>8} {'new':>8} {'new 1thr':>9} {'old pad16':>10}  same")
+        for r in batches:
+            out.append(f"{r['case']:<34} {r['single_ms']:8.2f} {r['new_ms']:8.2f} {r['new_1thread_ms']:9.2f} "
+                       f"{r['old_padded_ms']:10.2f}  {r['bit_identical']}")
+    if fields:
+        f = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731
+        out.append("")
+        out.append(f"{'field':<30} {'cells':>7} {'sortie s':>9} {'grad stored s':>14} {'MiB':>8} "
+                   f"{'grad ckpt s':>12} {'MiB':>6}")
+        for r in fields:
+            out.append(f"{r['case']:<30} {r['cells']:7d} {r['sortie_s']:9.3f} {f(r['grad_stored_s']):>14} "
+                       f"{r['grad_stored_mib']:8.0f} {f(r['grad_checkpointed_s']):>12} {r['grad_checkpointed_mib']:6.1f}")
+    if planning:
+        out.append("")
+        out.append(f"{'planning':<62} {'mean s':>7} {'max s':>7} {'evals':>6} {'f1':>6} {'f2':>6}")
+        for r in planning:
+            out.append(f"{r['case']:<62} {r['mean_s']:7.2f} {r['max_s']:7.2f} {r['evaluations']:6d} "
+                       f"{r['f1']:6.3f} {r['f2']:6.3f}")
+    return "\n".join(out)
+
+
 def format_table(rows) -> str:
     """Rows of :func:`bench_macro` as a fixed-width text table."""
     w = max(len(r["case"]) for r in rows)

@@ -159,6 +159,49 @@ def format_table(rows) -> str:
     return "\n".join(lines)
 
 
+def bench_blocks(n_robots=1_000_000, steps=300, blocks=None, threads=None, seed=0) -> list:
+    """One sortie of ``n_robots`` robots (``steps`` steps of the ``uniform`` scenario, Table II
+    sortie 1) flown unblocked on one core (every existing result's streams), then in
+    ``blocks`` blocks (default 2 per core) on 1 thread and on ``threads`` threads (default
+    every core), in this process; robot-steps per second per case and per core, and the
+    speed-up of all cores over one. Also checks the blocked visits do not depend on the
+    thread count."""
+    sc = load_scenario("uniform")
+    p = _table2_sortie1()
+    cores = int(threads or os.cpu_count() or 1)
+    blocks = int(blocks or 2 * cores)
+    plain = MicroModel.from_scenario(sc)
+    blk = MicroModel.from_scenario(sc, blocks=blocks)
+    plain.simulate(p, 10, seed=seed, steps=2)          # compile / warm up
+    rows = []
+    out = {}
+    for label, model, thr in (("unblocked, 1 core", plain, None), (f"blocks={blocks}, 1 thread", blk, 1),
+                              (f"blocks={blocks}, {cores} threads", blk, cores)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = model.simulate(p, n_robots, seed=seed, steps=steps, threads=thr)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        out[label] = r.visits
+        used = 1 if thr is None else thr
+        rows.append({"case": f"N={n_robots}, {steps} steps, {label}", "wall_s": wall, "cpu_s": cpu,
+                     "robot_steps_per_s": n_robots * steps / wall,
+                     "robot_steps_per_s_per_core": n_robots * steps / wall / used})
+    base = rows[1]["wall_s"]
+    for r in rows:
+        r["speedup_vs_1_thread"] = base / r["wall_s"]
+    vals = list(out.values())
+    rows[-1]["same_as_1_thread"] = bool(np.array_equal(vals[1], vals[2]))
+    return rows
+
+
+def format_blocks_table(rows) -> str:
+    lines = [f"{'micro, one sortie':<44} {'wall s':>7} {'cpu s':>7} {'Mrs/s':>7} {'/core':>7} {'x 1thr':>7}"]
+    for r in rows:
+        lines.append(f"{r['case']:<44} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} {r['robot_steps_per_s'] / 1e6:7.1f} "
+                     f"{r['robot_steps_per_s_per_core'] / 1e6:7.1f} {r['speedup_vs_1_thread']:7.2f}"
+                     + (f"  same visits as 1 thread: {r['same_as_1_thread']}" if "same_as_1_thread" in r else ""))
+    return "\n".join(lines)
+
+
 def machine_summary() -> str:
     load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
     return (f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "

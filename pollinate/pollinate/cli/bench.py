@@ -13,6 +13,13 @@ def add_parser(sub):
                     "baseline measured in the same process, the cost-growth exponent in N and peak "
                     "memory, beside the paper's Table I.")
     p.add_argument("--quick", action="store_true", help="fewer repeats and no N = 100000 (for a smoke test)")
+    p.add_argument("--scale", action="store_true",
+                   help="also the planning-scale cases, each beside the old path in the same run: batch sizes "
+                        "1/3/16/64 (batch path vs the old one padded to 16), one macro sortie and one adjoint "
+                        "gradient (stored vs checkpointed) on the uniform, field-16x and field-100x fields, "
+                        "closed-loop planning per sortie on wind (today vs reuse_library vs reuse_library + "
+                        "plan_time_limit 1 s, budget 1500), and N = 10^6 robots on every core (blocks); "
+                        "minutes. With --quick: small sizes (seconds)")
     p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     p.set_defaults(run=run)
     return p
@@ -27,7 +34,33 @@ def run(args) -> int:
     print()
     micro = bench_micro(quick=args.quick)
     print(micro_table(micro))
+    out = {"macro": macro_rows, "micro": micro}
+    if args.scale:
+        out.update(run_scale(quick=args.quick))
     if args.json:
-        write_json(args.json, {"macro": macro_rows, "micro": micro})
+        write_json(args.json, out)
         print(f"wrote {args.json}")
     return 0
+
+
+def run_scale(quick=False) -> dict:
+    """The ``--scale`` cases (printed as they finish); returns their rows."""
+    import os
+
+    from hive_supervisor.bench_macro import bench_batches, bench_fields, bench_planning, format_scale_tables
+    from swarm_sim.bench_micro import bench_blocks, format_blocks_table
+
+    print(f"\nplanning-scale cases ({os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} at the start)")
+    batches = bench_batches(sizes=(1, 3, 16) if quick else (1, 3, 16, 64), repeats=1 if quick else 3)
+    batches += bench_batches(scenario="field-16x", sizes=(1, 3) if quick else (1, 3, 16), repeats=1)
+    print(format_scale_tables(batches, [], []), flush=True)
+    fields = bench_fields(scenarios=("uniform", "field-16x") if quick else ("uniform", "field-16x", "field-100x"))
+    print(format_scale_tables([], fields, []), flush=True)
+    planning = bench_planning(sorties=2 if quick else 3, budget=60 if quick else 1500,
+                              time_limit=0.3 if quick else 1.0)
+    print(format_scale_tables([], [], planning), flush=True)
+    blocks = bench_blocks(n_robots=20_000 if quick else 1_000_000, steps=50 if quick else 300)
+    print()
+    print(format_blocks_table(blocks))
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
+    return {"batches": batches, "fields": fields, "planning": planning, "micro_blocks": blocks}

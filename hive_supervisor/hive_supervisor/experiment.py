@@ -14,9 +14,27 @@ For ``j = 1 .. beta`` the engine
    run log; then plans the next sortie, and after sortie ``beta`` is done.
 
 Failure paths: a sortie whose uploads are not all in by its deadline fails the
-experiment naming the missing shard(s); a stop request (SIGINT, test tear-down) fails
-it as "stopped"; an exception while planning fails it with the exception's text.
-In each case the engine publishes a ``failed`` status and keeps what it recorded.
+experiment naming the missing shard(s); a stop request (test tear-down) fails it as
+"stopped"; an interrupt (:meth:`Experiment.interrupt`: SIGINT, SIGTERM) ends it as
+``interrupted`` with the signal's exit code (130, 143); an exception while planning
+fails it with the exception's text. In each case the engine publishes a ``failed``
+status and keeps what it recorded.
+
+**Journal and resume** (``journal``: a :class:`hive_supervisor.journal.Journal` in the
+output folder). Before it acts, the engine appends each decision to the journal,
+fsync'd: the sortie's parameters when planned (with the prediction, the drift estimate
+and the planner's diagnostics), the broadcast before it goes out, each accepted upload
+before it is stored. An engine built on a journal that already holds an experiment
+resumes it: the journal must be of the same experiment (same id, scenario, strategy
+settings, shard count, robots, seed: :meth:`Experiment.fingerprint`; else
+:class:`hive_supervisor.journal.JournalError`); every journaled sortie's parameters are
+restored into the strategy (never planned again: each plan draws from its own stream
+``SeedSequence(seed, spawn_key=(j,))``, so a sortie planned after the restart gets what
+an uninterrupted run would have); the journaled uploads are replayed into the
+collector, the complete sorties recorded, and the open sortie (planned, perhaps
+broadcast, perhaps some uploads in) is broadcast again at the first :meth:`step`. The
+final results (parameters, uploads, metrics) are then identical to an uninterrupted
+run's; only wall times differ.
 
 A *transport* moves messages and nothing else; it has two methods (:class:`Transport`):
 ``send_broadcast(broadcast)`` and ``publish_status(status)``. Uploads reach the engine
@@ -45,7 +63,11 @@ import numpy as np
 
 from bee_agent.broadcast import Broadcast
 
-from .results import closed_loop_record, sortie_entry
+from bee_agent.params import SortieParams
+from bee_agent.upload import Upload
+
+from .journal import JournalError
+from .results import closed_loop_record, plain, sortie_entry
 from .uploads import DUPLICATE, UploadCollector, UploadRejected
 
 PLANNING = "planning"      # phases of the engine (the published status states are below)
@@ -59,6 +81,11 @@ STATUS_STATES = ("broadcast", "waiting", "done", "failed")
 
 EXIT_OK = 0
 EXIT_FAILED = 1
+EXIT_SIGINT = 130      # 128 + SIGINT: the shell's convention for a run ended by a signal
+EXIT_SIGTERM = 143     # 128 + SIGTERM
+
+#: ``ros_run.json`` ``status`` values.
+OUTCOMES = ("done", "failed", "interrupted")
 
 
 @dataclass(frozen=True)
@@ -101,6 +128,33 @@ class SortieLogRow:
                 "wait_s": self.wait_s, "shards": self.shards}
 
 
+def params_record(p) -> dict:
+    """A sortie's parameters as a journal entry (every row's ``k_hov``; exact floats)."""
+    return {"v": float(p.speed), "D": float(p.diffusion), "k_hov": [float(x) for x in p.hover_rate_per_row],
+            "x_B": float(p.beacon_x), "y_B": float(p.beacon_y), "r_v": int(p.switch_row)}
+
+
+def params_from_record(m: dict) -> SortieParams:
+    """Inverse of :func:`params_record`."""
+    return SortieParams(m["v"], m["D"], list(m["k_hov"]), m["x_B"], m["y_B"], int(m["r_v"]))
+
+
+def upload_record(up) -> dict:
+    """An accepted upload as a journal entry (every field of :class:`bee_agent.upload.Upload`)."""
+    return {"type": "upload", "experiment_id": up.experiment_id, "sortie": int(up.sortie_index),
+            "shard": int(up.shard_index), "shard_count": int(up.shard_count), "robots_flown": int(up.robots_flown),
+            "nx": int(up.nx), "ny": int(up.ny), "visits_per_cell": np.asarray(up.visits_per_cell, dtype=float),
+            "simulated_time": float(up.simulated_time), "wall_time": float(up.wall_time)}
+
+
+def upload_from_record(r: dict) -> Upload:
+    """Inverse of :func:`upload_record`."""
+    return Upload(experiment_id=str(r["experiment_id"]), sortie_index=int(r["sortie"]), shard_index=int(r["shard"]),
+                  shard_count=int(r["shard_count"]), robots_flown=int(r["robots_flown"]), nx=int(r["nx"]),
+                  ny=int(r["ny"]), visits_per_cell=np.asarray(r["visits_per_cell"], dtype=float),
+                  simulated_time=float(r.get("simulated_time", 0.0)), wall_time=float(r.get("wall_time", 0.0)))
+
+
 def describe_params(p) -> str:
     """One line for a log: ``v=.. D=.. k_hov=.. x_B=.. y_B=.. r_v=..``."""
     m = p.to_mapping()
@@ -140,11 +194,14 @@ class Experiment:
     on_finish : callable(experiment), optional
         Called once when the experiment ends (done or failed), before the final status
         is published: where the result files are written.
+    journal : hive_supervisor.journal.Journal, optional
+        Where every decision is written before it is acted on; a journal that already
+        holds this experiment is resumed (see the module docstring).
     """
 
     def __init__(self, scenario, strategy, *, transport=None, experiment_id: str, shard_count: int = 1,
                  robots: int | None = None, seed: int = 0, sortie_timeout: float = 120.0,
-                 clock=time.monotonic, logger=None, on_sortie=None, on_finish=None):
+                 clock=time.monotonic, logger=None, on_sortie=None, on_finish=None, journal=None):
         if int(shard_count) < 1:
             raise ValueError(f"shard_count: must be >= 1, got {shard_count}")
         if not float(sortie_timeout) > 0:
@@ -180,6 +237,14 @@ class Experiment:
         self._plan_s = 0.0
         self._t0 = clock()
         self._wall_t0 = time.perf_counter()
+        self._stop_code = None             # set by interrupt(): the exit code of an interrupted run
+        self._ending = False               # _finish has begun (it runs once)
+        self.journal = journal
+        self.resumed_sorties = 0           # sorties recorded from the journal at start-up
+        self._journaled_broadcasts: set = set()
+        self._plan_times: dict = {}        # sortie -> plan_s (journaled ones restored)
+        if journal is not None:
+            self._resume(journal)
 
     def attach(self, transport) -> None:
         """Set the transport (for one that needs the engine to hand it uploads)."""
@@ -195,6 +260,8 @@ class Experiment:
                 if self.finished:
                     raise UploadRejected("sortie_index", f"the experiment has ended ({self.phase}); sortie "
                                                          f"{upload.sortie_index} is no longer collected")
+                if self.journal is not None and self.collector.validate(upload) is None:
+                    self._journal(upload_record(upload))          # on disk before it counts
                 verdict = self.collector.offer(upload)
             except UploadRejected as exc:
                 self.rejections.append((exc.field, exc.reason))
@@ -209,10 +276,48 @@ class Experiment:
         with self.lock:
             self.lock.notify_all()
 
+    def interrupt(self, code: int = EXIT_SIGINT) -> None:
+        """A signal asked the run to end: like :meth:`stop`, but the experiment ends as
+        ``interrupted`` with exit code ``code`` (130 SIGINT, 143 SIGTERM). What was
+        recorded, and the journal, stay on disk; the same command resumes the run."""
+        with self.lock:
+            if self._stop_code is None:
+                self._stop_code = int(code)
+        self.stop()
+
+    def end_interrupted(self) -> None:
+        """End an interrupted run now, from the calling thread (the node's main thread when
+        the driver thread is still inside the planner and cannot be stopped): the results
+        writer runs once with the sorties recorded so far. No-op once the end has begun."""
+        if self._stop_code is None:
+            self.interrupt()
+        self._fail(f"interrupted while planning sortie {self.sortie_index}", code=self._stop_code)
+
     # ------------------------------------------------------------------ state
     @property
     def finished(self) -> bool:
         return self.phase in (DONE, FAILED)
+
+    @property
+    def outcome(self) -> str | None:
+        """``"done"``, ``"failed"`` or ``"interrupted"`` once finished (None before)."""
+        if not self.finished:
+            return None
+        if self.phase == DONE:
+            return "done"
+        return "interrupted" if self._stop_code is not None and self.exit_code == self._stop_code else "failed"
+
+    def fingerprint(self) -> dict:
+        """What a journal must match to be resumed by this engine: the scenario (name and a
+        hash of its validated mapping), the strategy's settings, shard count, robots, seed
+        and sortie count."""
+        import hashlib
+        import json
+
+        raw = json.dumps(plain(self.scenario.raw), sort_keys=True, default=float)
+        return {"scenario": self.scenario.name, "scenario_sha256": hashlib.sha256(raw.encode()).hexdigest(),
+                "strategy": plain(dict(self.strategy.settings)), "shard_count": self.shard_count,
+                "robots": self.robots, "seed": self.seed, "sortie_count": self.sortie_count}
 
     @property
     def sortie_index(self) -> int:
@@ -259,7 +364,9 @@ class Experiment:
             return False
         if self.phase == PLANNING:
             if self._stop.is_set():
-                self._fail(f"stopped before sortie {self.sortie_index}")
+                self._fail(f"{self._stopped_word()} before sortie {self.sortie_index}", code=self._exit_on_stop())
+            elif self.strategy.done:          # resumed from a journal holding every sortie
+                self._finish_done()
             else:
                 self._plan_and_broadcast()
             return True
@@ -270,7 +377,7 @@ class Experiment:
             if missing:
                 got = sorted(self.collector.uploads())
                 if self._stop.is_set():
-                    reason = f"stopped while waiting for sortie {j} (missing shard(s) {missing})"
+                    reason = f"{self._stopped_word()} while waiting for sortie {j} (missing shard(s) {missing})"
                 elif now >= self._deadline:
                     reason = (f"sortie {j}: timed out after {self.sortie_timeout:g} s waiting for upload(s) from "
                               f"shard(s) {', '.join(str(k) for k in missing)} of {self.shard_count} (received "
@@ -282,10 +389,66 @@ class Experiment:
                 total = self.collector.close_sortie()
                 reason = None
         if reason is not None:
-            self._fail(reason)
+            self._fail(reason, code=self._exit_on_stop() if self._stop.is_set() else EXIT_FAILED)
         else:
             self._record(j, total, uploads, now)
         return True
+
+    def _stopped_word(self) -> str:
+        return "stopped" if self._stop_code is None else "interrupted"
+
+    def _exit_on_stop(self) -> int:
+        return EXIT_FAILED if self._stop_code is None else self._stop_code
+
+    # ------------------------------------------------------------------ journal
+    def _journal(self, record: dict) -> None:
+        if self.journal is not None:
+            self.journal.append(record)
+
+    def _resume(self, journal) -> None:
+        """Start from ``journal``: a new one gets the header; one of this experiment is
+        replayed (module docstring); one of another experiment is refused."""
+        fp = self.fingerprint()
+        if journal.header is None:
+            journal.write_header(self.experiment_id, fp)
+            return
+        if journal.experiment_id != self.experiment_id:
+            raise JournalError(f"experiment_id: the journal {journal.path} is of experiment "
+                               f"{journal.experiment_id!r}, not {self.experiment_id!r}; resume with that id, or "
+                               f"start with fresh")
+        journal.check_fingerprint(fp)
+        planned = {int(r["sortie"]): r for r in journal.of_type("planned")}
+        self._journaled_broadcasts = {int(r["sortie"]) for r in journal.of_type("broadcast")}
+        waited = {int(r["sortie"]): float(r.get("wait_s", 0.0)) for r in journal.of_type("recorded")}
+        uploads: dict = {}
+        for r in journal.of_type("upload"):
+            uploads.setdefault(int(r["sortie"]), []).append(upload_from_record(r))
+        st = self.strategy
+        est = st.drift_estimator
+        for j in range(1, self.sortie_count + 1):
+            rec = planned.get(j)
+            if rec is None:
+                break
+            open_plan = rec.get("open_plan")
+            st.restore(j, params_from_record(rec["params"]), predicted_visits=rec.get("predicted"),
+                       drift_estimate=rec.get("drift"), extra=rec.get("extra"),
+                       open_plan=None if open_plan is None else [params_from_record(m) for m in open_plan])
+            self._plan_times[j] = float(rec.get("plan_s", 0.0))
+            if est is not None and rec.get("estimator_evaluations") is not None:
+                est.evaluations = int(rec["estimator_evaluations"])
+            if j not in self._journaled_broadcasts:
+                break
+            self.collector.open_sortie(j, robot_count=self.robots)
+            for up in uploads.get(j, []):
+                self.collector.offer(up)
+            if not self.collector.complete:
+                break
+            got = self.collector.uploads()
+            total = self.collector.close_sortie()
+            self._close_sortie(j, total, got, waited.get(j, 0.0))
+            self.resumed_sorties += 1
+        self.log.info(f"experiment {self.experiment_id!r} resumed from {journal.path}: {self.resumed_sorties} "
+                      f"sortie(s) recorded, {len(planned)} planned, next sortie {st.sortie_index}")
 
     # ------------------------------------------------------------------ pieces
     def _status(self, state, message="", sortie_index=None):
@@ -300,58 +463,100 @@ class Experiment:
         j = st.sortie_index
         self._status("broadcast", f"planning sortie {j}")
         t0 = time.perf_counter()
+        planned_before = len(st.records)
         params = st.next_sortie()
-        self._plan_s = time.perf_counter() - t0
+        if len(st.records) > planned_before:          # planned now (not restored from the journal)
+            self._plan_times[j] = time.perf_counter() - t0
+            rec = st.records[j - 1]
+            est = st.drift_estimator
+            self._journal({"type": "planned", "sortie": j, "params": params_record(params),
+                           "drift": None if rec.drift_estimate is None else list(rec.drift_estimate),
+                           "predicted": rec.predicted_visits, "extra": plain(rec.extra),
+                           "plan_s": self._plan_times[j],
+                           "open_plan": ([params_record(p) for p in st._open_plan]
+                                         if st.mode == "open" and j == 1 and st._open_plan else None),
+                           "estimator_evaluations": None if est is None else int(est.evaluations)})
+            verb = "planned in"
+        else:
+            verb = "from the journal; planned in"
+        self._plan_s = self._plan_times.get(j, 0.0)
         drift = st.records[j - 1].drift_estimate
-        self.log.info(f"sortie {j}/{self.sortie_count}: {describe_params(params)} (planned in {self._plan_s:.2f} s"
+        self.log.info(f"sortie {j}/{self.sortie_count}: {describe_params(params)} ({verb} {self._plan_s:.2f} s"
                       + (f", drift estimate ({drift[0]:.2f}, {drift[1]:.2f}) ft/s" if drift else "") + ")")
+        if self._stop.is_set() or self.finished:      # interrupted while planning: the plan is journaled
+            return
         sw = self.scenario.swarm
         b = Broadcast.from_params(params, experiment_id=self.experiment_id, sortie_index=j,
                                   sortie_count=self.sortie_count, robot_count=self.robots,
                                   shard_count=self.shard_count, sortie_duration=sw.sortie_duration, time_step=sw.dt,
                                   k_fly=sw.k_fly, seed=self.seed)
+        if j not in self._journaled_broadcasts:
+            self._journal({"type": "broadcast", "sortie": j})
+            self._journaled_broadcasts.add(j)
         with self.lock:
-            self.collector.open_sortie(j, robot_count=self.robots)
+            if self.collector.sortie_index != j:      # (a resumed open sortie is open already)
+                self.collector.open_sortie(j, robot_count=self.robots)
             self._t_broadcast = time.perf_counter()
             self._deadline = self.clock() + self.sortie_timeout
             self.phase = WAITING
+            self.lock.notify_all()
         self.transport.send_broadcast(b)
         self._status("waiting", f"sortie {j} broadcast; waiting for {self.shard_count} shard(s)")
 
-    def _record(self, j, total, uploads, now):
+    def _close_sortie(self, j, total, uploads, wait_s):
+        """Record sortie ``j``'s total with the strategy and add its entry and log row."""
         st = self.strategy
-        wait_s = time.perf_counter() - self._t_broadcast
         st.record_upload(j, total)
-        entry = sortie_entry(st, j, plan_wall_time=self._plan_s, micro_wall_time=wait_s)
-        m = entry["metrics_after"]
+        plan_s = self._plan_times.get(j, 0.0)
+        entry = sortie_entry(st, j, plan_wall_time=plan_s, micro_wall_time=wait_s)
         row = SortieLogRow(sortie=j, params=st.records[j - 1].params.to_mapping(), visits=float(total.sum()),
-                           metrics=m, plan_s=self._plan_s, wait_s=wait_s,
+                           metrics=entry["metrics_after"], plan_s=plan_s, wait_s=wait_s,
                            shards={str(k): {"robots": u.robots_flown, "visits": float(np.sum(u.visits_per_cell)),
                                             "wall_time": u.wall_time} for k, u in sorted(uploads.items())})
         with self.lock:
             self.entries.append(entry)
             self.sortie_log.append(row)
-            self.phase = DONE if st.done else PLANNING
+        return entry
+
+    def _record(self, j, total, uploads, now):
+        st = self.strategy
+        wait_s = time.perf_counter() - self._t_broadcast
+        entry = self._close_sortie(j, total, uploads, wait_s)
+        self._journal({"type": "recorded", "sortie": j, "wait_s": wait_s})
+        with self.lock:
+            if not self.finished:
+                self.phase = PLANNING
+        m = entry["metrics_after"]
         self.log.info(f"sortie {j}/{self.sortie_count} done: {total.sum():.0f} visits from {self.shard_count} "
                       f"shard(s) in {wait_s:.2f} s; so far f1={m['f1']:.4f} f2={m['f2']:.4f} f3={m['f3']:.1f}")
         if self.on_sortie is not None:
             self.on_sortie(entry)
         if st.done:
-            final = st.metrics_so_far()
-            self._finish(DONE, EXIT_OK, f"{self.sortie_count} sorties done: "
-                         + ", ".join(f"{k}={final[k]:.4g}" for k in ("f1", "f2", "f3")))
+            self._finish_done()
+
+    def _finish_done(self):
+        final = self.strategy.metrics_so_far()
+        self._finish(DONE, EXIT_OK, f"{self.sortie_count} sorties done: "
+                     + ", ".join(f"{k}={final[k]:.4g}" for k in ("f1", "f2", "f3")))
 
     def _fail(self, message, code=EXIT_FAILED):
-        self.log.error(f"experiment {self.experiment_id!r} failed: {message}")
+        if self._ending:
+            return
+        word = "interrupted" if self._stop_code is not None and code == self._stop_code else "failed"
+        self.log.error(f"experiment {self.experiment_id!r} {word}: {message}")
         self._finish(FAILED, code, message)
 
     def _finish(self, phase, code, message):
-        """End the experiment: ``on_finish(self)`` (the results writer) first, then the
-        final status, so that whoever sees ``done`` finds the result files on disk."""
+        """End the experiment (once): ``on_finish(self)`` (the results writer) first, then
+        the final status, so that whoever sees ``done`` finds the result files on disk."""
         with self.lock:
+            if self._ending:
+                return
+            self._ending = True
             self.phase = phase
             self.exit_code = code
             self.message = message
+            self.lock.notify_all()
         if self.on_finish is not None:
             try:
                 self.on_finish(self)

@@ -12,6 +12,7 @@ never sees half a file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
@@ -62,6 +63,27 @@ def write_text_atomic(path: str, text: str) -> None:
         raise
 
 
+@contextlib.contextmanager
+def atomic_path(path: str):
+    """``with atomic_path(p) as tmp: write(tmp)``: a temporary path in ``p``'s folder (same
+    extension, so writers that pick a format by the extension still do), fsync'd and
+    renamed onto ``p`` when the block succeeds, removed when it fails."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    base = os.path.basename(path)
+    fd, tmp = tempfile.mkstemp(prefix="." + base + ".", suffix=os.path.splitext(base)[1], dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
 def write_json(path: str, obj) -> None:
     """``obj`` (made JSON-ready by :func:`plain`) as indented JSON, atomically."""
     write_text_atomic(path, json.dumps(plain(obj), indent=1, default=float) + "\n")
@@ -101,9 +123,8 @@ def write_result_files(out, scenario, strategy, result, params, macro, micro, cl
         summary.update({f"micro_{k}_mean": float(micro["per_run"][k]["mean"]) for k in ("f1", "f2", "f3")})
     if closed is not None:
         summary.update({f"closed_loop_{k}": float(closed["final_metrics"][k]) for k in ("f1", "f2", "f3")})
-    tmp = os.path.join(out, ".params.yaml.tmp")
-    dump_params_file(tmp, params, name=name, description=description, metrics=summary)
-    os.replace(tmp, os.path.join(out, "params.yaml"))
+    with atomic_path(os.path.join(out, "params.yaml")) as tmp:
+        dump_params_file(tmp, params, name=name, description=description, metrics=summary)
     write_json(os.path.join(out, "result.json"), result)
     if plots:
         figures(scenario, result, macro, micro, closed, traces, strategy, out)
@@ -113,13 +134,14 @@ def figures(scenario, result, macro, micro, closed, traces, strat, out):
     from .plots_trace import plot_trace
 
     metric = strat.planner.metric
-    if len(traces) == 1:
-        plot_trace(traces[0], os.path.join(out, "trace.png"), metric=metric,
-                   title=f"{scenario.name}: {result['settings']['optimizer']} ({result['settings']['strategy']} loop)")
-    else:
-        plot_trace(traces, os.path.join(out, "trace.png"), metric=metric,
-                   labels=[f"sortie {j + 1}" for j in range(len(traces))],
-                   title=f"{scenario.name}: {result['settings']['optimizer']} (closed loop, one plan per sortie)")
+    with atomic_path(os.path.join(out, "trace.png")) as tmp:
+        if len(traces) == 1:
+            plot_trace(traces[0], tmp, metric=metric,
+                       title=f"{scenario.name}: {result['settings']['optimizer']} "
+                             f"({result['settings']['strategy']} loop)")
+        else:
+            plot_trace(traces, tmp, metric=metric, labels=[f"sortie {j + 1}" for j in range(len(traces))],
+                       title=f"{scenario.name}: {result['settings']['optimizer']} (closed loop, one plan per sortie)")
     from .plots import plot_visit_maps
     lay = scenario.layout
     maps, titles = [], []
@@ -144,8 +166,9 @@ def figures(scenario, result, macro, micro, closed, traces, strat, out):
         maps.append(np.sum([s["predicted_visits"] for s in closed["sorties"]], axis=0))
         titles.append("all sorties: macro predictions")
         maps.append(closed["visits"]); titles.append("all sorties: micro (recorded)")
-    plot_visit_maps(lay, maps, titles, os.path.join(out, "visits.png"), columns=2,
-                    suptitle=f"{scenario.name}: flower visits per sortie, macro vs micro")
+    with atomic_path(os.path.join(out, "visits.png")) as tmp:
+        plot_visit_maps(lay, maps, titles, tmp, columns=2,
+                        suptitle=f"{scenario.name}: flower visits per sortie, macro vs micro")
 
 
 # ------------------------------------------------------------------------------------
@@ -275,8 +298,9 @@ def write_experiment_files(out, engine, record, *, plots=True, source="", extra=
     """The files of an ended experiment (:class:`hive_supervisor.experiment.Experiment`):
     the result files of :func:`write_closed_loop_files` when it is done (``record``: its
     :meth:`~hive_supervisor.experiment.Experiment.record`), and the run log
-    (:func:`write_run_log`) either way."""
-    status = "done" if engine.exit_code == 0 else "failed"
+    (:func:`write_run_log`) either way, its ``status`` ``done``, ``failed`` or
+    ``interrupted`` (:attr:`~hive_supervisor.experiment.Experiment.outcome`)."""
+    status = engine.outcome or "failed"
     if status == "done":
         write_closed_loop_files(out, engine.scenario, engine.strategy, record, plots=plots, source=source,
                                 extra=extra)

@@ -132,6 +132,24 @@ class SortieStrategy:
                                          drift_estimate=drift, extra=extra))
         return params
 
+    def restore(self, sortie_index: int, params: SortieParams, *, predicted_visits=None, drift_estimate=None,
+                extra=None, open_plan=None) -> None:
+        """Put back sortie ``sortie_index`` as an earlier run of the same experiment planned it
+        (the hive's journal, :mod:`hive_supervisor.journal`): :meth:`next_sortie` then returns
+        these parameters without planning. Sorties are restored in order, before any is
+        planned anew; ``open_plan`` (open loop, sortie 1) is the whole plan."""
+        j = int(sortie_index)
+        if j != len(self.records) + 1:
+            raise ValueError(f"sortie_index: restoring sortie {j}, expected sortie {len(self.records) + 1}")
+        if self.mode == "open" and open_plan is not None:
+            self._open_plan = list(open_plan)
+        if self.mode == "open" and self._open_plan is None:
+            raise ValueError("open_plan: the open loop's first sortie carries the whole plan")
+        predicted = None if predicted_visits is None else np.asarray(predicted_visits, dtype=float)
+        drift = None if drift_estimate is None else tuple(float(x) for x in drift_estimate)
+        self.records.append(SortieRecord(index=j, params=params, predicted_visits=predicted,
+                                         drift_estimate=drift, extra=dict(extra or {})))
+
     def record_upload(self, sortie_index: int, visits) -> bool:
         """Record the swarm's visits of sortie ``sortie_index`` (summed over shards).
 

@@ -45,7 +45,7 @@ class InProcessSwarm:
 
 
 def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robots=None, progress=None,
-                               micro_backend="auto") -> dict:
+                               micro_backend="auto", journal_dir=None, fresh=False) -> dict:
     """Fly every sortie of ``strategy`` through the experiment engine, in process.
 
     For each sortie ``j``: the engine plans ``p = strategy.next_sortie()``; the micro
@@ -57,6 +57,12 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
     plan used, the planner's diagnostics and the metrics of the recorded visits so far;
     and the final metrics, the true wind and the final drift estimate.
     ``progress`` is an optional callable(message) (never affects results).
+
+    ``journal_dir``: keep the engine's journal (:mod:`hive_supervisor.journal`) in that
+    folder and resume the experiment it holds (the same settings; else
+    :class:`hive_supervisor.journal.JournalError`, a ``ValueError``); ``fresh`` first moves
+    the folder's files aside into ``previous-<timestamp>/``. The record is the same as an
+    uninterrupted run's (wall times aside).
     """
     n = int(robots if robots is not None else (getattr(strategy.planner, "robots", None) or scenario.swarm.robots))
     swarm = InProcessSwarm(scenario, shard_count, backend=micro_backend)
@@ -70,11 +76,23 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
                  f"f3={m['f3']:.0f}" + (f" drift_est=({drift[0]:.2f},{drift[1]:.2f})" if drift else "")
                  + f" plan {entry['plan_wall_time']:.1f}s micro {entry['micro_wall_time']:.1f}s")
 
-    engine = Experiment(scenario, strategy, experiment_id=f"{scenario.name}-in-process-{uuid.uuid4().hex[:8]}",
-                        shard_count=shard_count, robots=n, seed=seed, sortie_timeout=float("inf"),
-                        on_sortie=report)
-    swarm.attach(engine)
-    code = engine.run()
+    journal = None
+    if journal_dir is not None:
+        from hive_supervisor.journal import Journal
+
+        journal = Journal.open(journal_dir, fresh=fresh)
+    experiment_id = (journal.experiment_id if journal is not None and journal.experiment_id
+                     else f"{scenario.name}-in-process-{uuid.uuid4().hex[:8]}")
+    try:
+        engine = Experiment(scenario, strategy, experiment_id=experiment_id, shard_count=shard_count, robots=n,
+                            seed=seed, sortie_timeout=float("inf"), on_sortie=report, journal=journal)
+        if progress is not None and engine.resumed_sorties:
+            progress(f"resumed {engine.resumed_sorties} sortie(s) from {journal.path}")
+        swarm.attach(engine)
+        code = engine.run()
+    finally:
+        if journal is not None:
+            journal.close()
     if code != 0:
         if engine.error is not None:
             raise engine.error

@@ -52,7 +52,12 @@ def add_parser(sub):
                    help="plan against the targets raised by FRAC (e.g. 0.08); metrics are always reported "
                         "against the scenario's own targets (default 0)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory; a closed loop keeps its journal there (DIR/journal.jsonl) and, run "
+                        "again with the same DIR and settings, resumes from it")
+    p.add_argument("--fresh", action="store_true",
+                   help="closed loop: start over, moving DIR's files into DIR/previous-<timestamp>/ "
+                        "(nothing is deleted)")
     p.set_defaults(run=run)
     return p
 
@@ -111,14 +116,16 @@ class Progress:
 def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=None, seed=0, wind_estimation=False,
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
-                      estimator_scheme=None, target_margin=0.0) -> dict:
+                      estimator_scheme=None, target_margin=0.0, journal=False, fresh=False) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
     sortie in process (:func:`pollinate.inprocess.run_closed_loop_in_process`). Then
     the parameters are validated in ``validation_runs`` fresh micro runs. Returns the
     result dictionary (also written to ``out/result.json`` when ``out``), assembled by
-    :func:`hive_supervisor.results.assemble_result` as the hive node's.
+    :func:`hive_supervisor.results.assemble_result` as the hive node's. ``journal`` (closed
+    loop, with ``out``): keep the engine's journal in ``out`` and resume from it
+    (``fresh``: move the old files aside first).
     """
     from hive_supervisor.optimize import default_budget
     from hive_supervisor.planning import build_strategy
@@ -150,7 +157,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                 prog.message(text)
 
         closed = run_closed_loop_in_process(scenario, strat, seed=seed, shard_count=shards, robots=n,
-                                            progress=loop_msg)
+                                            progress=loop_msg, journal_dir=out if (journal and out) else None,
+                                            fresh=fresh)
         params = list(closed["params"])
     opt_wall = time.perf_counter() - t0
     if prog:
@@ -198,11 +206,17 @@ def run(args) -> int:
         raise ValueError("--validation-runs must be >= 0 (0: no micro validation)")
     if not -0.5 < args.target_margin < 2.0:
         raise ValueError("--target-margin must lie in (-0.5, 2)")
+    if args.fresh:
+        from hive_supervisor.journal import move_aside
+
+        moved = move_aside(args.out)
+        if moved:
+            print(f"moved the earlier files of {args.out} into {moved}", file=sys.stderr)
     res = optimize_scenario(scenario, strategy=mode, optimizer=args.optimizer, budget=args.budget, seed=args.seed,
                             wind_estimation=args.wind_estimation, scheme=args.scheme, accounting=args.accounting,
                             horizon=args.horizon, robots=args.robots, shards=args.shards,
                             validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
-                            target_margin=args.target_margin)
+                            target_margin=args.target_margin, journal=True)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")

@@ -23,41 +23,76 @@ EXIT_FAILED = 1
 EXIT_CONFIG = 2
 
 
-def run_node(make_node, *, name: str, args=None, interrupted_code: int = EXIT_OK, linger: float = 0.3) -> int:
+SIGNAL_EXIT_CODES = "signal"   # run_node(interrupted_code=...): 128 + the signal's number (130, 143)
+
+
+def _remember_signals() -> list:
+    """Python handlers for SIGINT and SIGTERM that only note the signal. Installed before
+    ``rclpy.init``, they are chained by rclpy's own handlers (which shut the context down),
+    so the run knows which signal ended it."""
+    import signal
+
+    received: list = []
+
+    def note(signum, frame):
+        received.append(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, note)
+        except ValueError:   # not the main thread (a test driving run_node from a thread)
+            pass
+    return received
+
+
+def run_node(make_node, *, name: str, args=None, interrupted_code=EXIT_OK, linger: float = 0.3) -> int:
     """Run the node built by ``make_node()`` until it finishes; return the exit code.
 
     The node signals the end of its work by setting ``node.exit_code`` (an int). A node
     that never does (field_world) runs until SIGINT/SIGTERM, and then the exit code is
-    ``interrupted_code``. After the end, the executor spins ``linger`` seconds more so
-    that a final latched status and the last log lines go out."""
+    ``interrupted_code`` (:data:`SIGNAL_EXIT_CODES`: 130 for SIGINT, 143 for SIGTERM).
+    An interrupted node with an ``interrupt(code)`` method gets that call (to keep what it
+    has) instead of ``stop()``. After the end, the executor spins ``linger`` seconds more
+    so that a final latched status and the last log lines go out."""
     import rclpy
     import rclpy.executors
+
+    by_signal = interrupted_code == SIGNAL_EXIT_CODES
+    received = _remember_signals() if by_signal else []
+
+    def interrupted() -> int:
+        if not by_signal:
+            return interrupted_code
+        return 128 + int(received[0]) if received else 128 + 2
 
     rclpy.init(args=args)
     node = None
     code = EXIT_FAILED
     watchdog = None
+    finished = None
     try:
         node = make_node()
         executor = rclpy.executors.SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and getattr(node, "exit_code", None) is None:
+        while rclpy.ok() and not received and getattr(node, "exit_code", None) is None:
             executor.spin_once(timeout_sec=0.1)
         finished = getattr(node, "exit_code", None)
         if finished is not None:
             t_end = time.monotonic() + linger
             while rclpy.ok() and time.monotonic() < t_end:
                 executor.spin_once(timeout_sec=0.05)
-        code = finished if finished is not None else interrupted_code
+        code = finished if finished is not None else interrupted()
     except ValueError as exc:          # bad parameters or scenario: one line, no traceback
         print(f"{name}: {exc}", file=sys.stderr)
         code = EXIT_CONFIG
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        code = interrupted_code
+        code = interrupted()
     finally:
         watchdog = exit_watchdog(code, name=name)
         if node is not None:
-            if hasattr(node, "stop"):
+            if finished is None and code != EXIT_CONFIG and hasattr(node, "interrupt"):
+                node.interrupt(code)
+            elif hasattr(node, "stop"):
                 node.stop()
             node.destroy_node()
         rclpy.try_shutdown()

@@ -15,7 +15,9 @@ hive_supervisor_node:
     shard_count: 1          # K, number of swarm_sim shards that upload each sortie
     sortie_timeout: 120.0   # [s] from a broadcast until every shard's upload must be in
     layout_timeout: 60.0    # [s] waiting for field_world's layout service
-    out_dir: ""             # where to write params.yaml, result.json, plots, ros_run.json, sorties.tsv ("" = nowhere)
+    out_dir: ""             # where to write params.yaml, result.json, plots, ros_run.json, sorties.tsv ("" = nowhere);
+                            # also the journal (journal.jsonl): a hive started again on the same out_dir resumes
+    fresh: false            # start over in out_dir: its files are moved into out_dir/previous-<timestamp>/ (never deleted)
     plots: true             # write trace.png and visits.png into out_dir
     experiment_id: ""       # "" = <scenario>-seed<seed>-<random>
     robots: 0               # overrides for tests (0 = the scenario's): N

@@ -9,7 +9,16 @@ whose sortie loop runs in a driver thread: broadcasts out on ``hive/sortie``, up
 ``done``, ``failed``). At the end it writes the result files and the run log
 (``ros_run.json``, ``sorties.tsv``) into ``out_dir`` and exits 0 (done) or 1 (a sortie
 timed out naming the missing shards, no layout, a planning error). It never learns the
-wind. Parameters: :data:`DEFAULTS`, documented in ``config/hive_supervisor_node.yaml``.
+wind. Parameters: :data:`DEFAULTS` and :data:`RESUME_DEFAULTS`, documented in
+``config/hive_supervisor_node.yaml``.
+
+With an ``out_dir``, the engine journals every decision there (``journal.jsonl``,
+:mod:`hive_supervisor.journal`); a hive started again on the same ``out_dir`` resumes
+the journaled experiment (its experiment id included) and ends with the same results;
+``fresh:=true`` starts over, moving the folder's files into ``previous-<timestamp>/``.
+SIGINT / SIGTERM end the run as ``interrupted`` (``ros_run.json``), exit status 130 / 143;
+the same command resumes it. Uploads that arrive before the engine exists (a restarted
+hive receives the shards' transient-local history at once) are held and offered to it.
 """
 
 from __future__ import annotations
@@ -21,11 +30,13 @@ import uuid
 import numpy as np
 from rclpy.node import Node
 
-from field_world.ros_runtime import EXIT_CONFIG, EXIT_FAILED, LayoutClient, declare_parameters, run_node
+from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, SIGNAL_EXIT_CODES, LayoutClient, declare_parameters,
+                                     run_node)
 from field_world.scenario import load_scenario
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .experiment import Experiment, Status
+from .journal import Journal
 from .planning import strategy_from_settings
 from .results import write_experiment_files
 from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
@@ -42,6 +53,12 @@ DEFAULTS = {
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True,
 }
+
+#: Resume parameters: ``fresh`` starts over in ``out_dir`` (old files moved aside, never deleted).
+RESUME_DEFAULTS = {"fresh": False}
+
+#: Uploads held while the engine does not exist yet (a restarted hive gets the shards' history).
+EARLY_UPLOADS_MAX = 4096
 
 
 class HiveSupervisorNode(Node):
@@ -60,7 +77,10 @@ class HiveSupervisorNode(Node):
             if not cfg[name] > 0:
                 raise ValueError(f"{name}: must be > 0, got {cfg[name]}")
         self.budget = cfg["budget"] or DEFAULT_NODE_BUDGET
-        self.experiment_id = cfg["experiment_id"] or f"{self.scenario.name}-seed{cfg['seed']}-{uuid.uuid4().hex[:8]}"
+        self.journal = self._open_journal(cfg)
+        self.experiment_id = (cfg["experiment_id"] or (self.journal and self.journal.experiment_id)
+                              or f"{self.scenario.name}-seed{cfg['seed']}-{uuid.uuid4().hex[:8]}")
+        self._early_uploads: list = []
         self.engine: Experiment | None = None
         self.result = None                # the run record once done (the in-process loop's shape)
         self.exit_code = None
@@ -93,6 +113,9 @@ class HiveSupervisorNode(Node):
         up = upload_from_msg(msg)
         what = f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index})"
         if self.engine is None:
+            if self.exit_code is None and len(self._early_uploads) < EARLY_UPLOADS_MAX:
+                self._early_uploads.append(msg)      # offered once the engine exists (resume)
+                return
             return self.get_logger().warning(f"rejected {what}: sortie_index: no sortie was broadcast yet")
         try:
             verdict = self.engine.offer_upload(up)
@@ -117,10 +140,14 @@ class HiveSupervisorNode(Node):
             strategy = strategy_from_settings(sc, cfg, budget=self.budget)
         except ValueError as exc:
             return self._end(f"bad parameters: {exc}", EXIT_CONFIG)
-        self.engine = Experiment(sc, strategy, transport=self, experiment_id=self.experiment_id,
-                                 shard_count=cfg["shard_count"], seed=cfg["seed"],
-                                 sortie_timeout=cfg["sortie_timeout"], logger=self.get_logger(),
-                                 on_finish=self._write_results)
+        try:
+            self.engine = Experiment(sc, strategy, transport=self, experiment_id=self.experiment_id,
+                                     shard_count=cfg["shard_count"], seed=cfg["seed"],
+                                     sortie_timeout=cfg["sortie_timeout"], logger=self.get_logger(),
+                                     on_finish=self._write_results, journal=self.journal)
+        except ValueError as exc:          # a journal of another experiment in out_dir
+            return self._end(str(exc), EXIT_CONFIG)
+        self._offer_early_uploads()
         self._driver = threading.Thread(target=self._drive, name="hive-driver", daemon=True)
         self._driver.start()
 
@@ -151,20 +178,60 @@ class HiveSupervisorNode(Node):
         self.finished.set()
 
     def stop(self):
-        """Ask the experiment to stop (SIGINT, test tear-down)."""
+        """Ask the experiment to stop (test tear-down)."""
         if self.engine is not None:
             self.engine.stop()
+
+    # ------------------------------------------------------------ journal, resume, interrupt
+    def _open_journal(self, cfg):
+        """The journal in ``out_dir`` (None without one); ``fresh`` moves old files aside first."""
+        fresh = declare_parameters(self, RESUME_DEFAULTS)["fresh"]
+        if not cfg["out_dir"]:
+            if fresh:
+                raise ValueError("fresh: needs an out_dir (there is nothing to start over)")
+            return None
+        journal = Journal.open(cfg["out_dir"], fresh=fresh)
+        if cfg["experiment_id"] and journal.experiment_id not in (None, cfg["experiment_id"]):
+            journal.close()
+            raise ValueError(f"experiment_id: {cfg['out_dir']} holds the journal of experiment "
+                             f"{journal.experiment_id!r}, not {cfg['experiment_id']!r}; resume with that id, "
+                             f"another out_dir, or fresh:=true")
+        if journal.experiment_id:
+            self.get_logger().info(f"resuming experiment {journal.experiment_id!r} from {journal.path}")
+        return journal
+
+    def _offer_early_uploads(self):
+        early, self._early_uploads = self._early_uploads, []
+        for msg in early:
+            self._on_upload(msg)
+
+    def interrupt(self, code):
+        """SIGINT/SIGTERM (``run_node``): end the run as ``interrupted`` with exit ``code``,
+        keeping the recorded sorties and the journal, and write the run log. A driver still
+        inside the planner cannot be stopped; the run log is then written from here."""
+        self._closing = True               # the context is shut down: publish nothing more
+        engine = self.engine
+        if engine is None:
+            return
+        engine.interrupt(code)
+        if self._driver is not None:
+            self._driver.join(timeout=1.0)
+        if not engine.finished:
+            engine.end_interrupted()
+        self.exit_code = code
 
     def destroy_node(self):
         self._closing = True              # a driver thread still planning publishes nothing more
         self.stop()
         if self._driver is not None:
             self._driver.join(timeout=2.0)
+        if self.journal is not None and (self._driver is None or not self._driver.is_alive()):
+            self.journal.close()
         return super().destroy_node()
 
 
 def main(args=None) -> int:
-    return run_node(HiveSupervisorNode, name="hive_supervisor_node", args=args, interrupted_code=EXIT_FAILED)
+    return run_node(HiveSupervisorNode, name="hive_supervisor_node", args=args, interrupted_code=SIGNAL_EXIT_CODES)
 
 
 if __name__ == "__main__":

@@ -223,8 +223,8 @@ class HiveSupervisorNode(Node):
     def destroy_node(self):
         self._closing = True              # a driver thread still planning publishes nothing more
         self.stop()
-        if self._driver is not None:
-            self._driver.join(timeout=2.0)
+        if self._driver is not None:      # (an interrupted run's driver may be stuck in the planner)
+            self._driver.join(timeout=0.2 if self.engine is not None and self.engine.finished else 2.0)
         if self.journal is not None and (self._driver is None or not self._driver.is_alive()):
             self.journal.close()
         return super().destroy_node()

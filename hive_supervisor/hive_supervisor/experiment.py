@@ -258,6 +258,9 @@ class Experiment:
         with self.lock:
             try:
                 if self.finished:
+                    if self._is_duplicate(upload):      # a redelivery (a resumed hive gets the history)
+                        self.collector.duplicates += 1
+                        return DUPLICATE
                     raise UploadRejected("sortie_index", f"the experiment has ended ({self.phase}); sortie "
                                                          f"{upload.sortie_index} is no longer collected")
                 if self.journal is not None and self.collector.validate(upload) is None:
@@ -269,6 +272,12 @@ class Experiment:
             if verdict != DUPLICATE:
                 self.lock.notify_all()
             return verdict
+
+    def _is_duplicate(self, upload) -> bool:
+        try:
+            return self.collector.validate(upload) == DUPLICATE
+        except UploadRejected:
+            return False
 
     def stop(self) -> None:
         """Ask the engine to stop: it fails the experiment at its next step."""

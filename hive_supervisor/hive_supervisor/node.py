@@ -102,12 +102,21 @@ class HiveSupervisorNode(Node):
 
     # ------------------------------------------------------------ the transport
     def send_broadcast(self, broadcast):
-        if not self._closing:
-            self.broadcast_pub.publish(broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg()))
+        self._publish(self.broadcast_pub, lambda: broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg()))
 
     def publish_status(self, status: Status):
-        if not self._closing:
-            self.status_pub.publish(status_msg(status))
+        self._publish(self.status_pub, lambda: status_msg(status))
+
+    def _publish(self, pub, make_msg):
+        """Publish unless the node is closing or a signal shut the context down (then the
+        interrupt path ends the run; a publish racing that shutdown is not a failure)."""
+        if self._closing or not self.context.ok():
+            return
+        try:
+            pub.publish(make_msg())
+        except Exception:
+            if self.context.ok():
+                raise
 
     def _on_upload(self, msg):
         up = upload_from_msg(msg)

@@ -84,6 +84,26 @@ def atomic_path(path: str):
         raise
 
 
+#: The files written into an output folder (their temporaries are ``.<name>.*``).
+RESULT_FILES = ("params.yaml", "result.json", "trace.png", "visits.png", "ros_run.json", "sorties.tsv")
+
+
+def remove_stale_temporaries(out: str) -> list:
+    """Remove the temporary files (``.<name>.*`` of :data:`RESULT_FILES`) that a writer
+    killed mid-write left in ``out``; they never were results. Returns their names."""
+    if not os.path.isdir(out):
+        return []
+    gone = []
+    for entry in os.listdir(out):
+        if any(entry.startswith(f".{name}.") for name in RESULT_FILES):
+            try:
+                os.unlink(os.path.join(out, entry))
+                gone.append(entry)
+            except OSError:
+                pass
+    return gone
+
+
 def write_json(path: str, obj) -> None:
     """``obj`` (made JSON-ready by :func:`plain`) as indented JSON, atomically."""
     write_text_atomic(path, json.dumps(plain(obj), indent=1, default=float) + "\n")
@@ -301,6 +321,7 @@ def write_experiment_files(out, engine, record, *, plots=True, source="", extra=
     (:func:`write_run_log`) either way, its ``status`` ``done``, ``failed`` or
     ``interrupted`` (:attr:`~hive_supervisor.experiment.Experiment.outcome`)."""
     status = engine.outcome or "failed"
+    remove_stale_temporaries(out)
     if status == "done":
         write_closed_loop_files(out, engine.scenario, engine.strategy, record, plots=plots, source=source,
                                 extra=extra)

@@ -174,11 +174,12 @@ def params_from_mapping(raw, where="params") -> list:
 
 def load_params_file(path: str) -> list:
     """Read a parameter file (see module docstring)."""
-    with open(path, encoding="utf-8") as fh:
-        try:
-            raw = yaml.safe_load(fh)
-        except yaml.YAMLError as exc:
-            raise ParamsError(f"{path}: not valid YAML: {exc}") from None
+    from field_world.scenario import ScenarioError, load_yaml_file
+
+    try:
+        raw = load_yaml_file(str(path), "parameter file")    # bounded: size, UTF-8, nesting, aliases
+    except ScenarioError as exc:
+        raise ParamsError(str(exc)) from None
     return params_from_mapping(raw, where=str(path))
 
 

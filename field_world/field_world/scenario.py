@@ -48,6 +48,15 @@ Schema (keys marked * are optional)::
 
 A cell belongs to a plant row when its centre lies inside the row's rectangle; it
 is a hive cell when it overlaps the hive rectangle with positive area.
+
+**Limits** (checked before anything is allocated; the error names the key):
+``swarm.robots`` <= :data:`MAX_ROBOTS`; cells ``nx * ny`` <= :data:`MAX_CELLS`;
+steps per sortie ``t_s / dt`` <= :data:`MAX_STEPS_PER_SORTIE`; ``objective.sorties``
+<= :data:`MAX_SORTIES`; plant rows <= :data:`MAX_ROWS`. Files are read with
+:func:`load_yaml_file`: at most :data:`MAX_FILE_BYTES`, UTF-8, nesting at most
+:data:`MAX_YAML_DEPTH` deep, at most :data:`MAX_YAML_ALIASES` aliases and
+:data:`MAX_YAML_NODES` nodes once aliases are expanded (a "billion laughs" file is refused
+before it is built).
 """
 
 from __future__ import annotations
@@ -65,6 +74,103 @@ from .layout import FieldLayout, Rect
 
 class ScenarioError(ValueError):
     """A scenario file or mapping is malformed; the message names the bad key."""
+
+
+#: Swarm size of an experiment (all shards together); well below the uint32 ``robot_count``
+#: of the messages and what one machine simulates (a shard holds a few arrays per robot).
+MAX_ROBOTS = 10_000_000
+#: Localisation cells of a field (``nx * ny``); the macro model is an ``M x M`` sparse system.
+MAX_CELLS = 250_000
+#: Time steps ``t_s / dt`` of one sortie.
+MAX_STEPS_PER_SORTIE = 1_000_000
+#: Sorties of an experiment (``beta``).
+MAX_SORTIES = 1_000
+#: Plant rows of a field.
+MAX_ROWS = 10_000
+#: Input files (scenario, parameter files) larger than this are refused unread.
+MAX_FILE_BYTES = 16 * 1024 * 1024
+MAX_YAML_DEPTH = 64
+MAX_YAML_ALIASES = 1_000
+MAX_YAML_NODES = 1_000_000
+
+
+def _yaml_shape_check(text: str, where: str) -> None:
+    """Walk the YAML event stream (iterative: no recursion) and refuse nesting deeper than
+    :data:`MAX_YAML_DEPTH` or more than :data:`MAX_YAML_ALIASES` aliases."""
+    depth = aliases = 0
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                raise ScenarioError(f"{where}: nested deeper than {MAX_YAML_DEPTH} levels "
+                                    f"(line {event.start_mark.line + 1})")
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            depth -= 1
+        elif isinstance(event, yaml.AliasEvent):
+            aliases += 1
+            if aliases > MAX_YAML_ALIASES:
+                raise ScenarioError(f"{where}: more than {MAX_YAML_ALIASES} YAML aliases")
+
+
+def _expanded_size(node, memo, where) -> int:
+    """Nodes of ``node`` with every alias expanded (memoised on the shared nodes)."""
+    key = id(node)
+    if key in memo:
+        return memo[key]
+    memo[key] = 1                       # (a recursive alias counts once)
+    if isinstance(node, yaml.SequenceNode):
+        n = 1 + sum(_expanded_size(c, memo, where) for c in node.value)
+    elif isinstance(node, yaml.MappingNode):
+        n = 1 + sum(_expanded_size(k, memo, where) + _expanded_size(v, memo, where) for k, v in node.value)
+    else:
+        n = 1 + len(node.value) // 64    # long strings count by size
+    if n > MAX_YAML_NODES:
+        raise ScenarioError(f"{where}: more than {MAX_YAML_NODES} YAML nodes once its aliases are expanded "
+                            f"(an alias bomb?)")
+    memo[key] = n
+    return n
+
+
+def load_yaml_text(text: str, where: str):
+    """Parse one YAML document safely (see :func:`load_yaml_file`); ``where`` names it."""
+    try:
+        _yaml_shape_check(text, where)
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        if node is None:
+            return None
+        _expanded_size(node, {}, where)
+        loader = yaml.SafeLoader("")
+        try:
+            return loader.construct_document(node)
+        finally:
+            loader.dispose()
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{where}: not valid YAML: {' '.join(str(exc).split())}") from None
+
+
+def load_yaml_file(path: str, what: str = "file"):
+    """Read the YAML file ``path`` safely: at most :data:`MAX_FILE_BYTES`, UTF-8 text (bytes
+    that do not decode are an error naming the file and the offset), nesting and aliases
+    bounded (:func:`_yaml_shape_check`, :func:`_expanded_size`). Every problem is a
+    :class:`ScenarioError` naming ``path``."""
+    try:
+        size = os.path.getsize(path)
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{path}: {size} bytes; a {what} is at most {MAX_FILE_BYTES} bytes")
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a folder, not a {what}") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the {what}: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+                            f"a {what} is a YAML text file") from None
+    if "\x00" in text:
+        raise ScenarioError(f"{path}: contains NUL bytes; a {what} is a YAML text file")
+    return load_yaml_text(text, path)
 
 
 PARAMETER_NAMES = ("v", "D", "k_hov", "x_B", "y_B", "r_v")
@@ -191,6 +297,8 @@ def _rows_from_spec(rows, path, domain_y):
     if isinstance(rows, list):
         if not rows:
             raise ScenarioError(f"{path}: at least one row is needed")
+        if len(rows) > MAX_ROWS:
+            raise ScenarioError(f"{path}: {len(rows)} rows; at most {MAX_ROWS} are supported")
         out = []
         for k, row in enumerate(rows):
             rp = f"{path}[{k}]"
@@ -204,6 +312,8 @@ def _rows_from_spec(rows, path, domain_y):
     _require_mapping(rows, path)
     _check_keys(rows, path, ("count", "first_x", "width", "pitch", "cultivars"), ("y_extent",))
     count = _number(rows["count"], f"{path}.count", integer=True, positive=True)
+    if count > MAX_ROWS:
+        raise ScenarioError(f"{path}.count: {count} rows; at most {MAX_ROWS} are supported")
     first_x = _number(rows["first_x"], f"{path}.first_x")
     width = _number(rows["width"], f"{path}.width", positive=True)
     pitch = _number(rows["pitch"], f"{path}.pitch", positive=True)
@@ -227,6 +337,9 @@ def _layout_from_field(fld, targets_spec, path="field"):
     origin = _pair(fld.get("origin", [0.0, 0.0]), f"{path}.origin")
     l = _number(fld["cell_size"], f"{path}.cell_size", positive=True)
     nx_f, ny_f = width / l, height / l
+    if nx_f * ny_f > MAX_CELLS * (1 + 1e-9):
+        raise ScenarioError(f"{path}.cell_size: {l} cuts the domain {width} x {height} into {nx_f * ny_f:.3g} cells; "
+                            f"at most {MAX_CELLS} cells are supported")
     nx, ny = int(round(nx_f)), int(round(ny_f))
     if abs(nx_f - nx) > 1e-9 * max(1.0, nx_f) or abs(ny_f - ny) > 1e-9 * max(1.0, ny_f):
         raise ScenarioError(f"{path}.cell_size: {l} does not divide the domain {width} x {height} into whole cells")
@@ -332,6 +445,10 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
     name = raw["name"]
     if not isinstance(name, str) or not name:
         raise ScenarioError("name: expected a non-empty string")
+    if len(name) > 200:
+        raise ScenarioError(f"name: at most 200 characters, got {len(name)}")
+    if "description" in raw and not isinstance(raw["description"], (str, type(None))):
+        raise ScenarioError(f"description: expected a string, got {type(raw['description']).__name__}")
     if "units" in raw:
         units = _require_mapping(raw["units"], "units")
         _check_keys(units, "units", (), ("length", "time"))
@@ -341,6 +458,8 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
     if obj["metric"] not in METRICS:
         raise ScenarioError(f"objective.metric: expected one of {', '.join(METRICS)}, got {obj['metric']!r}")
     sorties = _number(obj["sorties"], "objective.sorties", integer=True, positive=True)
+    if sorties > MAX_SORTIES:
+        raise ScenarioError(f"objective.sorties: {sorties}; at most {MAX_SORTIES} sorties are supported")
     shared = obj.get("shared_k_hov", True)
     if not isinstance(shared, bool):
         raise ScenarioError(f"objective.shared_k_hov: expected true or false, got {shared!r}")
@@ -352,8 +471,11 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
 
     sw = _require_mapping(raw["swarm"], "swarm")
     _check_keys(sw, "swarm", ("robots", "k_fly", "sortie_duration", "dt"), ("start",))
+    robots = _number(sw["robots"], "swarm.robots", integer=True, positive=True)
+    if robots > MAX_ROBOTS:
+        raise ScenarioError(f"swarm.robots: {robots}; at most {MAX_ROBOTS} robots are supported")
     swarm = SwarmSpec(
-        robots=_number(sw["robots"], "swarm.robots", integer=True, positive=True),
+        robots=robots,
         k_fly=_number(sw["k_fly"], "swarm.k_fly", positive=True),
         sortie_duration=_number(sw["sortie_duration"], "swarm.sortie_duration", positive=True),
         dt=_number(sw["dt"], "swarm.dt", positive=True),
@@ -363,6 +485,10 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
         raise ScenarioError(f"swarm.start: only 'hive_uniform' is supported, got {swarm.start!r}")
     if swarm.dt > swarm.sortie_duration:
         raise ScenarioError("swarm.dt: larger than swarm.sortie_duration")
+    if swarm.sortie_duration / swarm.dt > MAX_STEPS_PER_SORTIE * (1 + 1e-9):
+        raise ScenarioError(f"swarm.sortie_duration: {swarm.sortie_duration:g} s at dt={swarm.dt:g} s is "
+                            f"{swarm.sortie_duration / swarm.dt:.3g} steps; at most {MAX_STEPS_PER_SORTIE} steps "
+                            f"per sortie are supported")
     if abs(swarm.steps_per_sortie * swarm.dt - swarm.sortie_duration) > 1e-9 * swarm.sortie_duration:
         raise ScenarioError(f"swarm.dt: {swarm.dt} does not divide sortie_duration {swarm.sortie_duration} into whole steps")
     if swarm.k_fly * swarm.dt > 1:
@@ -415,11 +541,7 @@ def resolve_scenario_path(name_or_path: str) -> str:
 def load_scenario(name_or_path: str) -> Scenario:
     """Load and validate a scenario by built-in name or file path."""
     path = resolve_scenario_path(name_or_path)
-    with open(path, encoding="utf-8") as fh:
-        try:
-            raw = yaml.safe_load(fh)
-        except yaml.YAMLError as exc:
-            raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
+    raw = load_yaml_file(path, "scenario file")
     if raw is None:
         raise ScenarioError(f"{path}: empty file")
     try:

@@ -12,6 +12,13 @@ the field it is about.
 
 (``field_world``'s scenario parser keeps its own key-path checks: it sits below
 ``bee_agent`` in the package graph and cannot import this module.)
+
+The documented maxima of a run (:data:`MAX_ROBOTS`, :data:`MAX_ROBOTS_PER_SHARD`,
+:data:`MAX_SHARDS`, :data:`MAX_CELLS`, :data:`MAX_STEPS_PER_SORTIE`, :data:`MAX_SORTIES`,
+:data:`MAX_BUDGET`, :data:`MAX_SEED`, :data:`MAX_TIMEOUT`) and their checks
+(:func:`swarm_size`, :func:`seed_value`, :func:`timeout_seconds`, :func:`budget_value`) are
+shared by the ``pollinate`` CLI, the experiment engine and the hive node, so an option
+means the same everywhere.
 """
 
 from __future__ import annotations
@@ -105,3 +112,53 @@ def whole_number(value, name: str, *, minimum: int | None = None, maximum: int |
     if maximum is not None and n > maximum:
         raise error(name, f"must be <= {maximum}, got {n}")
     return n
+
+
+# ------------------------------------------------------------------------------------
+# documented maxima of a run (the scenario's own are in field_world.scenario)
+# ------------------------------------------------------------------------------------
+from field_world.scenario import MAX_CELLS, MAX_ROBOTS, MAX_SORTIES, MAX_STEPS_PER_SORTIE  # noqa: E402
+
+#: Robots one simulator shard flies (its share ``ceil(N / K)``).
+MAX_ROBOTS_PER_SHARD = 2_000_000
+#: Simulator shards of an experiment.
+MAX_SHARDS = 1_000
+#: Macro evaluations of one plan (the planner's budget).
+MAX_BUDGET = 10_000_000
+#: Seeds are ``uint64`` on the wire (``SortieBroadcast.seed``).
+MAX_SEED = 2 ** 64 - 1
+#: Any timeout, s (a week): finite and positive, below this.
+MAX_TIMEOUT = 7 * 24 * 3600.0
+
+__all_limits__ = ("MAX_ROBOTS", "MAX_ROBOTS_PER_SHARD", "MAX_SHARDS", "MAX_CELLS", "MAX_STEPS_PER_SORTIE",
+                  "MAX_SORTIES", "MAX_BUDGET", "MAX_SEED", "MAX_TIMEOUT")
+
+
+def seed_value(value, name: str = "seed", *, error=InvalidValue) -> int:
+    """A seed: a whole number in ``0 .. 2**64 - 1`` (the broadcast's ``uint64``)."""
+    return whole_number(value, name, minimum=0, maximum=MAX_SEED, error=error)
+
+
+def timeout_seconds(value, name: str, *, error=InvalidValue) -> float:
+    """A timeout: finite, > 0 and at most :data:`MAX_TIMEOUT` seconds (NaN and inf refused)."""
+    x = finite_number(value, name, positive=True, error=error)
+    if x > MAX_TIMEOUT:
+        raise error(name, f"must be <= {MAX_TIMEOUT:g} s, got {value!r}")
+    return x
+
+
+def swarm_size(robots, shards, *, robots_name: str = "robots", shards_name: str = "shard_count",
+               error=InvalidValue) -> tuple:
+    """``(N, K)`` checked against :data:`MAX_ROBOTS`, :data:`MAX_SHARDS` and the share of one
+    shard against :data:`MAX_ROBOTS_PER_SHARD` -- before anything is allocated."""
+    n = whole_number(robots, robots_name, minimum=1, maximum=MAX_ROBOTS, error=error)
+    k = whole_number(shards, shards_name, minimum=1, maximum=MAX_SHARDS, error=error)
+    if -(-n // k) > MAX_ROBOTS_PER_SHARD:
+        raise error(robots_name, f"{n} robots in {k} shard(s) is {-(-n // k)} per shard; at most "
+                                 f"{MAX_ROBOTS_PER_SHARD} per shard (use more shards)")
+    return n, k
+
+
+def budget_value(value, name: str = "budget", *, error=InvalidValue) -> int:
+    """A planning budget: a whole number in ``1 .. MAX_BUDGET`` evaluations."""
+    return whole_number(value, name, minimum=1, maximum=MAX_BUDGET, error=error)

@@ -53,6 +53,7 @@ it waits for uploads.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 import traceback
@@ -62,6 +63,7 @@ from typing import Protocol
 import numpy as np
 
 from bee_agent.broadcast import Broadcast
+from bee_agent.checks import seed_value, swarm_size, timeout_seconds
 
 from bee_agent.params import SortieParams
 from bee_agent.upload import Upload
@@ -183,8 +185,9 @@ class Experiment:
         ``N`` (default: the scenario's).
     seed : int
         The experiment seed carried by every broadcast (the shards' random streams).
-    sortie_timeout : float
-        Seconds from a broadcast until every upload must be in.
+    sortie_timeout : float or None
+        Seconds from a broadcast until every upload must be in (finite, > 0; None: no
+        deadline, for a transport that flies each broadcast at once).
     clock : callable
         Monotonic seconds (default :func:`time.monotonic`).
     logger : logging-like (``info``, ``warning``, ``error``), optional
@@ -202,18 +205,19 @@ class Experiment:
     def __init__(self, scenario, strategy, *, transport=None, experiment_id: str, shard_count: int = 1,
                  robots: int | None = None, seed: int = 0, sortie_timeout: float = 120.0,
                  clock=time.monotonic, logger=None, on_sortie=None, on_finish=None, journal=None):
-        if int(shard_count) < 1:
-            raise ValueError(f"shard_count: must be >= 1, got {shard_count}")
-        if not float(sortie_timeout) > 0:
-            raise ValueError(f"sortie_timeout: must be > 0, got {sortie_timeout}")
+        robots = robots if robots is not None else scenario.swarm.robots
+        swarm_size(robots, shard_count)                     # limits, before anything is allocated
+        seed_value(seed)
+        if sortie_timeout is not None:
+            timeout_seconds(sortie_timeout, "sortie_timeout")
         self.scenario = scenario
         self.strategy = strategy
         self.transport = transport
         self.experiment_id = str(experiment_id)
         self.shard_count = int(shard_count)
-        self.robots = int(robots if robots is not None else scenario.swarm.robots)
+        self.robots = int(robots)
         self.seed = int(seed)
-        self.sortie_timeout = float(sortie_timeout)
+        self.sortie_timeout = math.inf if sortie_timeout is None else float(sortie_timeout)
         self.sortie_count = strategy.sortie_count
         self.clock = clock
         self.log = logger or logging.getLogger("hive_supervisor.experiment")

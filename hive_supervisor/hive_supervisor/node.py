@@ -70,6 +70,7 @@ class HiveSupervisorNode(Node):
         from bee_interfaces.msg import HiveStatus, SortieBroadcast, VisitUpload
 
         self.config = cfg = declare_parameters(self, DEFAULTS)
+        self._check_limits(cfg)
         scenario = load_scenario(cfg["scenario"])
         over = {k: cfg[k] for k in ("robots", "sortie_duration", "sorties") if cfg[k]}
         self.scenario = scenario.with_overrides(**over) if over else scenario
@@ -192,6 +193,19 @@ class HiveSupervisorNode(Node):
             self.engine.stop()
 
     # ------------------------------------------------------------ journal, resume, interrupt
+    @staticmethod
+    def _check_limits(cfg):
+        """The documented maxima (:mod:`bee_agent.checks`), as ``pollinate`` checks its options:
+        ``ValueError`` naming the parameter (exit 2) before anything is allocated or sent."""
+        from bee_agent.checks import budget_value, seed_value, swarm_size, timeout_seconds
+
+        seed_value(cfg["seed"], "seed")
+        swarm_size(cfg["robots"] or 1, cfg["shard_count"], robots_name="robots", shards_name="shard_count")
+        for name in ("sortie_timeout", "layout_timeout"):
+            timeout_seconds(cfg[name], name)
+        if cfg["budget"]:
+            budget_value(cfg["budget"], "budget")
+
     def _open_journal(self, cfg):
         """The journal in ``out_dir`` (None without one); ``fresh`` moves old files aside first."""
         fresh = declare_parameters(self, RESUME_DEFAULTS)["fresh"]

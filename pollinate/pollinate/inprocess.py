@@ -85,7 +85,7 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
                      else f"{scenario.name}-in-process-{uuid.uuid4().hex[:8]}")
     try:
         engine = Experiment(scenario, strategy, experiment_id=experiment_id, shard_count=shard_count, robots=n,
-                            seed=seed, sortie_timeout=float("inf"), on_sortie=report, journal=journal)
+                            seed=seed, sortie_timeout=None, on_sortie=report, journal=journal)
         if progress is not None and engine.resumed_sorties:
             progress(f"resumed {engine.resumed_sorties} sortie(s) from {journal.path}")
         swarm.attach(engine)

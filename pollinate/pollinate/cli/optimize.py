@@ -59,7 +59,12 @@ def add_parser(sub):
                    help="stop each plan after SECONDS and use its best plan so far (default: no limit; "
                         "results then depend on the machine's speed)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory; a closed loop keeps its journal there (DIR/journal.jsonl) and, run "
+                        "again with the same DIR and settings, resumes from it")
+    p.add_argument("--fresh", action="store_true",
+                   help="closed loop: start over, moving DIR's files into DIR/previous-<timestamp>/ "
+                        "(nothing is deleted)")
     p.set_defaults(run=run)
     return p
 
@@ -119,14 +124,16 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
                       estimator_scheme=None, target_margin=0.0, reuse_library=False,
-                      plan_time_limit=None) -> dict:
+                      plan_time_limit=None, journal=False, fresh=False) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
     sortie in process (:func:`pollinate.inprocess.run_closed_loop_in_process`). Then
     the parameters are validated in ``validation_runs`` fresh micro runs. Returns the
     result dictionary (also written to ``out/result.json`` when ``out``), assembled by
-    :func:`hive_supervisor.results.assemble_result` as the hive node's.
+    :func:`hive_supervisor.results.assemble_result` as the hive node's. ``journal`` (closed
+    loop, with ``out``): keep the engine's journal in ``out`` and resume from it
+    (``fresh``: move the old files aside first).
     """
     from hive_supervisor.optimize import default_budget
     from hive_supervisor.planning import build_strategy
@@ -159,7 +166,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                 prog.message(text)
 
         closed = run_closed_loop_in_process(scenario, strat, seed=seed, shard_count=shards, robots=n,
-                                            progress=loop_msg)
+                                            progress=loop_msg, journal_dir=out if (journal and out) else None,
+                                            fresh=fresh)
         params = list(closed["params"])
     opt_wall = time.perf_counter() - t0
     if prog:
@@ -209,12 +217,18 @@ def run(args) -> int:
         raise ValueError("--target-margin must lie in (-0.5, 2)")
     if args.plan_time_limit is not None and not args.plan_time_limit > 0:
         raise ValueError("--plan-time-limit must be > 0 seconds")
+    if args.fresh:
+        from hive_supervisor.journal import move_aside
+
+        moved = move_aside(args.out)
+        if moved:
+            print(f"moved the earlier files of {args.out} into {moved}", file=sys.stderr)
     res = optimize_scenario(scenario, strategy=mode, optimizer=args.optimizer, budget=args.budget, seed=args.seed,
                             wind_estimation=args.wind_estimation, scheme=args.scheme, accounting=args.accounting,
                             horizon=args.horizon, robots=args.robots, shards=args.shards,
                             validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
                             target_margin=args.target_margin, reuse_library=args.reuse_library,
-                            plan_time_limit=args.plan_time_limit)
+                            plan_time_limit=args.plan_time_limit, journal=True)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")

@@ -6,18 +6,25 @@
 #                             [--seed S] [--budget B] [--robots N] [--sortie-duration T]
 #                             [--sorties BETA] [--strategy open|closed] [--optimizer NAME]
 #                             [--sortie-timeout SEC] [--wind-estimation] [--target-margin FRAC]
+#                             [--via auto|ros2|venv]
 #
-# Defaults: the built-in wind scenario, 1 shard, seed 0, --out out/experiment-<scenario>-seed<S>,
-# a domain id derived from this shell's PID (1..39; the tests use 40..99). The swarm's wind is the scenario's
-# (passed to the swarm_sim shards only; the hive never sees it).
+# Defaults: the built-in wind scenario, 1 shard, seed 0, --out out/experiment-<scenario>-seed<S>
+# (the scenario's name slugged to [A-Za-z0-9._-]), and a domain id in 1..39 that no other run of
+# this script on this machine holds (a lock file per id in /tmp/bee-swarm-domain-locks; an
+# explicit --domain-id held by another run is refused). The swarm's wind is the scenario's
+# (passed to the swarm_sim shards only; the hive never sees it). Results already in --out are
+# never deleted: the hive decides what to do with them.
 #
-# Uses `ros2 run <pkg> <exe>` when a ros2 command exists, else the same executables from
-# .venv/bin (this project's PyPI-wheel set-up has no ros2cli). Waits for the hive, then stops
-# the other nodes (SIGINT, SIGTERM after a grace period, SIGKILL as a last resort), prints the
-# per-sortie table and where the results are. Exit status: the hive's (0 done, 1 failed e.g.
-# a shard's upload timed out, 2 configuration error), or 1 if any other node failed.
+# --via: `ros2 run <pkg> <exe>` (ros2), the executables in .venv/bin (venv), or ros2 when a
+# ros2 command exists (auto, the default). Each node runs in its own process group; signals go
+# to the whole group. When the hive ends, the others get SIGINT, SIGTERM after a grace period,
+# SIGKILL as a last resort; no process is left behind. SIGINT/SIGTERM to this script stop the
+# hive first (it keeps what it has on disk), then the rest, in the same way.
+# Exit status: the hive's (0 done, 1 failed e.g. a shard's upload timed out, 2 configuration
+# error), 1 if any other node failed, 2 for a bad option, 130/143 when interrupted by SIGINT/SIGTERM.
 # All traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 # Environment: VENV (default <repo>/.venv), GRACE (seconds between the stop signals, default 5),
+# BEE_DOMAIN_RANGE (LO-HI the domain id is picked from, default 1-39), BEE_DOMAIN_LOCK_DIR,
 # LAST_SIGNAL (default KILL; ABRT with PYTHONFAULTHANDLER=1 dumps the stack of a node that hangs).
 set -uo pipefail
 
@@ -31,10 +38,18 @@ OUT=""
 DOMAIN_ID=""
 SEED=0
 HIVE_EXTRA=()
+VIA=auto
 
-usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,28p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { printf 'run_experiment: %s\n' "$*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
+# Option values are checked here, so that nothing but a plain number or word reaches a node's
+# `-p name:=value` (parsed as YAML there).
+int_opt() { [[ "$2" =~ ^[0-9]{1,12}$ ]] || die "$1: expected a non-negative integer, got '$2'"; }
+float_opt() { [[ "$2" =~ ^[0-9]{1,12}(\.[0-9]{0,12})?([eE][-+]?[0-9]{1,3})?$ ]] \
+    || die "$1: expected a non-negative decimal number, got '$2'"; }
+as_float() { if [[ "$1" =~ [.eE] ]]; then printf '%s' "$1"; else printf '%s.0' "$1"; fi; }   # 5 -> 5.0 (a double)
+word_opt() { [[ "$2" =~ ^[A-Za-z][A-Za-z0-9_-]{0,63}$ ]] || die "$1: expected a name ([A-Za-z][A-Za-z0-9_-]*), got '$2'"; }
 
 while [[ $# -gt 0 ]]; do
     case "$1" in
@@ -43,24 +58,26 @@ while [[ $# -gt 0 ]]; do
         --out) need "$@"; OUT="$2"; shift 2 ;;
         --domain-id) need "$@"; DOMAIN_ID="$2"; shift 2 ;;
         --seed) need "$@"; SEED="$2"; shift 2 ;;
-        --budget) need "$@"; HIVE_EXTRA+=(-p "budget:=$2"); shift 2 ;;
-        --robots) need "$@"; HIVE_EXTRA+=(-p "robots:=$2"); shift 2 ;;
-        --sortie-duration) need "$@"; HIVE_EXTRA+=(-p "sortie_duration:=$2"); shift 2 ;;
-        --sorties) need "$@"; HIVE_EXTRA+=(-p "sorties:=$2"); shift 2 ;;
-        --strategy) need "$@"; HIVE_EXTRA+=(-p "strategy:=$2"); shift 2 ;;
-        --optimizer) need "$@"; HIVE_EXTRA+=(-p "optimizer:=$2"); shift 2 ;;
-        --sortie-timeout) need "$@"; HIVE_EXTRA+=(-p "sortie_timeout:=$2"); shift 2 ;;
-        --target-margin) need "$@"; HIVE_EXTRA+=(-p "target_margin:=$2"); shift 2 ;;
+        --budget) need "$@"; int_opt "$1" "$2"; HIVE_EXTRA+=(-p "budget:=$2"); shift 2 ;;
+        --robots) need "$@"; int_opt "$1" "$2"; HIVE_EXTRA+=(-p "robots:=$2"); shift 2 ;;
+        --sortie-duration) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "sortie_duration:=$(as_float "$2")"); shift 2 ;;
+        --sorties) need "$@"; int_opt "$1" "$2"; HIVE_EXTRA+=(-p "sorties:=$2"); shift 2 ;;
+        --strategy) need "$@"; word_opt "$1" "$2"; HIVE_EXTRA+=(-p "strategy:=$2"); shift 2 ;;
+        --optimizer) need "$@"; word_opt "$1" "$2"; HIVE_EXTRA+=(-p "optimizer:=$2"); shift 2 ;;
+        --sortie-timeout) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "sortie_timeout:=$(as_float "$2")"); shift 2 ;;
+        --target-margin) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "target_margin:=$(as_float "$2")"); shift 2 ;;
         --wind-estimation) HIVE_EXTRA+=(-p "wind_estimation:=true"); shift ;;
+        --via) need "$@"; VIA="$2"; shift 2 ;;
         -h|--help) usage; exit 0 ;;
         *) die "unknown option $1 (see --help)" ;;
     esac
 done
 
-[[ "$SHARDS" =~ ^[1-9][0-9]*$ ]] || die "--shards: expected a positive integer, got $SHARDS"
-[[ "$SEED" =~ ^[0-9]+$ ]] || die "--seed: expected a non-negative integer, got $SEED"
-if [[ -z "$DOMAIN_ID" ]]; then DOMAIN_ID=$(( 1 + $$ % 39 )); fi   # 1..39; the test suite uses 40..99
-[[ "$DOMAIN_ID" =~ ^[0-9]+$ && "$DOMAIN_ID" -le 232 ]] || die "--domain-id: expected 0..232, got $DOMAIN_ID"
+[[ "$SHARDS" =~ ^[1-9][0-9]{0,3}$ ]] || die "--shards: expected a positive integer (at most 9999), got '$SHARDS'"
+[[ "$SEED" =~ ^[0-9]{1,19}$ ]] || die "--seed: expected a non-negative integer, got '$SEED'"
+[[ -z "$DOMAIN_ID" || ( "$DOMAIN_ID" =~ ^[0-9]{1,3}$ && "$DOMAIN_ID" -le 232 ) ]] \
+    || die "--domain-id: expected 0..232, got '$DOMAIN_ID'"
+[[ "$VIA" =~ ^(auto|ros2|venv)$ ]] || die "--via: expected auto, ros2 or venv, got '$VIA'"
 [[ -x "$VENV/bin/python" ]] || die "no $VENV: run scripts/setup_env.sh (make setup) first"
 
 # A scenario given as a file is passed on as an absolute path (the nodes may run elsewhere).
@@ -69,39 +86,81 @@ if [[ -f "$SCENARIO" ]]; then SCENARIO="$(cd "$(dirname "$SCENARIO")" && pwd)/$(
 # ---------------------------------------------------------------- environment
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE          # let the venv's python bootstrap its own libraries
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export ROS_DOMAIN_ID="$DOMAIN_ID"
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 export PYTHONUNBUFFERED=1
 export RCUTILS_LOGGING_BUFFERED_STREAM=0
 
-# The scenario's name and wind (python run from / so that the source folders in the repo
-# root cannot shadow the installed packages).
+# The scenario's name (slugged for paths: [A-Za-z0-9._-], no leading dot) and wind, one per
+# line (python run from / so that the source folders in the repo root cannot shadow the
+# installed packages).
 SCEN_INFO="$(cd / && "$VENV/bin/python" - "$SCENARIO" <<'EOF'
-import sys
+import math, re, sys
 from field_world.scenario import ScenarioError, load_scenario
 try:
     s = load_scenario(sys.argv[1])
 except ScenarioError as exc:
     sys.exit(f"run_experiment: {exc}")
+except (OSError, RecursionError, MemoryError, UnicodeError) as exc:
+    sys.exit(f"run_experiment: --scenario {sys.argv[1]}: cannot be read ({type(exc).__name__})")
 w = s.wind or (0.0, 0.0)
-print(s.name, float(w[0]), float(w[1]))
+if not all(math.isfinite(float(v)) for v in w):
+    sys.exit(f"run_experiment: {sys.argv[1]}: wind: must be finite, got {list(w)}")
+slug = re.sub(r"[^A-Za-z0-9._-]+", "_", str(s.name)).lstrip(".")[:64] or "scenario"
+print(slug)
+print(repr(float(w[0])))
+print(repr(float(w[1])))
 EOF
 )" || exit 2
-read -r SCEN_NAME WIND_X WIND_Y <<< "$SCEN_INFO"
+mapfile -t SCEN_LINES <<< "$SCEN_INFO"
+[[ ${#SCEN_LINES[@]} -eq 3 ]] || die "could not read the scenario $SCENARIO"
+SCEN_NAME="${SCEN_LINES[0]}" WIND_X="${SCEN_LINES[1]}" WIND_Y="${SCEN_LINES[2]}"
+
+# ---------------------------------------------------------------- a domain id of its own
+# One lock file per domain id, held (flock) for the life of this script and its nodes: two
+# runs of it on this machine never share a domain.
+LOCK_DIR="${BEE_DOMAIN_LOCK_DIR:-/tmp/bee-swarm-domain-locks}"
+mkdir -p "$LOCK_DIR" 2>/dev/null && chmod 1777 "$LOCK_DIR" 2>/dev/null
+take_domain() {  # take_domain ID -> 0 when this script now holds ID's lock
+    local f="$LOCK_DIR/$1.lock"
+    exec {DOMAIN_FD}>>"$f" || return 1
+    chmod 0666 "$f" 2>/dev/null
+    if flock -n "$DOMAIN_FD"; then return 0; fi
+    exec {DOMAIN_FD}>&-
+    return 1
+}
+if [[ -n "$DOMAIN_ID" ]]; then
+    take_domain "$DOMAIN_ID" 2>/dev/null \
+        || die "--domain-id: $DOMAIN_ID is held by another run of this script ($LOCK_DIR/$DOMAIN_ID.lock)"
+else
+    RANGE="${BEE_DOMAIN_RANGE:-1-39}"
+    [[ "$RANGE" =~ ^([0-9]{1,3})-([0-9]{1,3})$ && ${BASH_REMATCH[1]} -le ${BASH_REMATCH[2]} && ${BASH_REMATCH[2]} -le 232 ]] \
+        || die "BEE_DOMAIN_RANGE: expected LO-HI within 0..232, got '$RANGE'"
+    LO=${BASH_REMATCH[1]} SPAN=$(( BASH_REMATCH[2] - BASH_REMATCH[1] + 1 ))
+    for ((i = 0; i < SPAN; i++)); do
+        cand=$(( LO + ($$ + i) % SPAN ))
+        if take_domain "$cand" 2>/dev/null; then DOMAIN_ID=$cand; break; fi
+    done
+    [[ -n "$DOMAIN_ID" ]] || die "every domain id in $RANGE is held by another run of this script; pass --domain-id"
+fi
+export ROS_DOMAIN_ID="$DOMAIN_ID"
 
 [[ -n "$OUT" ]] || OUT="$REPO/out/experiment-$SCEN_NAME-seed$SEED"
-mkdir -p "$OUT" || die "cannot create $OUT"
+mkdir -p "$OUT" 2>/dev/null || die "--out: cannot create $OUT"
+[[ -d "$OUT" && -w "$OUT" ]] || die "--out: $OUT is not a writable folder"
 OUT="$(cd "$OUT" && pwd)"
 LOG="$OUT/log"
-mkdir -p "$LOG"
+mkdir -p "$LOG" || die "--out: cannot create $LOG"
 export ROS_LOG_DIR="$LOG/ros"
-rm -f "$OUT/result.json" "$OUT/ros_run.json" "$OUT/sorties.tsv"
 
 CFG_FIELD="$REPO/field_world/config/field_world_node.yaml"
 CFG_SWARM="$REPO/swarm_sim/config/swarm_sim_node.yaml"
 CFG_HIVE="$REPO/hive_supervisor/config/hive_supervisor_node.yaml"
 
-if command -v ros2 >/dev/null 2>&1; then
+if [[ "$VIA" == auto ]]; then
+    if command -v ros2 >/dev/null 2>&1; then VIA=ros2; else VIA=venv; fi
+fi
+if [[ "$VIA" == ros2 ]]; then
+    command -v ros2 >/dev/null 2>&1 || die "--via ros2: no ros2 command on PATH"
     run_node() { local pkg="$1" exe="$2"; shift 2; exec ros2 run "$pkg" "$exe" "$@"; }
     HOW="ros2 run"
 else
@@ -110,59 +169,68 @@ else
 fi
 
 # ---------------------------------------------------------------- start the nodes
-declare -A PIDS=()          # name -> pid
+# Job control: every background job gets a process group of its own (pgid = its pid), with
+# SIGINT not ignored (a non-interactive shell without it starts its background jobs ignoring
+# SIGINT, and `ros2 run` forwards no signal to its child). Each signal below goes to the
+# whole group, i.e. to `ros2 run` and the node alike.
+set -m
+declare -A PIDS=()          # name -> pid (= pgid)
 ORDER=()
 start() {  # start NAME PKG EXE ARGS...
     local name="$1"; shift
-    ( cd "$OUT" && run_node "$@" ) >"$LOG/$name.log" 2>&1 &
+    ( cd "$OUT" && run_node "$@" ) >"$LOG/$name.log" 2>&1 {DOMAIN_FD}>&- &
     PIDS[$name]=$!
     ORDER+=("$name")
 }
+group_alive() { kill -0 -- "-$1" 2>/dev/null; }
 
-stop_all() {  # SIGINT, then SIGTERM after $GRACE s, then SIGKILL; records exit codes in RCS
-    local name pid t sig
+signal_groups() {  # signal_groups NAME...: SIGINT, SIGTERM after $GRACE s, then $LAST_SIGNAL; rc in RCS
+    local name sig t still alive
     for sig in INT TERM "${LAST_SIGNAL:-KILL}"; do
-        local alive=()
-        for name in "${ORDER[@]}"; do
-            [[ "$name" == hive ]] && continue
-            [[ -n "${RCS[$name]+x}" ]] && continue
-            pid="${PIDS[$name]}"
-            if kill -0 "$pid" 2>/dev/null; then
-                kill -s "$sig" "$pid" 2>/dev/null
-                [[ "$sig" != INT ]] && echo "run_experiment: $name (pid $pid) did not stop on the previous signal; sent SIG$sig"
-                [[ "$sig" != INT ]] && FORCED[$name]=$sig
-                alive+=("$name")
-            else
-                wait "$pid" 2>/dev/null; RCS[$name]=$?
+        alive=()
+        for name in "$@"; do
+            group_alive "${PIDS[$name]}" || continue
+            kill -s "$sig" -- "-${PIDS[$name]}" 2>/dev/null
+            if [[ "$sig" != INT ]]; then
+                echo "run_experiment: $name (process group ${PIDS[$name]}) did not stop on the previous signal; sent SIG$sig"
+                FORCED[$name]=$sig
             fi
+            alive+=("$name")
         done
-        [[ ${#alive[@]} -eq 0 ]] && return
+        [[ ${#alive[@]} -eq 0 ]] && break
         for ((t = 0; t < GRACE * 10; t++)); do
-            local still=0
-            for name in "${alive[@]}"; do
-                [[ -n "${RCS[$name]+x}" ]] && continue
-                if kill -0 "${PIDS[$name]}" 2>/dev/null; then still=1; else wait "${PIDS[$name]}" 2>/dev/null; RCS[$name]=$?; fi
-            done
-            [[ $still -eq 0 ]] && return
+            still=0
+            for name in "${alive[@]}"; do group_alive "${PIDS[$name]}" && still=1; done
+            [[ $still -eq 0 ]] && break
             sleep 0.1
         done
     done
+    for name in "$@"; do
+        [[ -n "${RCS[$name]+x}" ]] && continue
+        wait "${PIDS[$name]}" 2>/dev/null; RCS[$name]=$?
+    done
 }
+others() { local n; for n in "${ORDER[@]}"; do [[ "$n" == hive ]] || printf '%s\n' "$n"; done; }
 
 declare -A RCS=()
 declare -A FORCED=()
-on_signal() {
-    echo "run_experiment: interrupted; stopping the nodes"
-    kill -INT "${PIDS[hive]}" 2>/dev/null
-    wait "${PIDS[hive]}" 2>/dev/null
-    RCS[hive]=130
-    stop_all
-    exit 130
+on_signal() {  # on_signal SIG CODE
+    trap '' INT TERM
+    echo "run_experiment: SIG$1 received; stopping the hive (it keeps what is on disk), then the other nodes"
+    [[ -n "${PIDS[hive]+x}" ]] && signal_groups hive
+    mapfile -t rest < <(others)
+    [[ ${#rest[@]} -gt 0 ]] && signal_groups "${rest[@]}"
+    [[ -n "${TAIL_PID:-}" ]] && kill "$TAIL_PID" 2>/dev/null
+    echo "run_experiment: interrupted (SIG$1); node exit codes:$(for n in "${ORDER[@]}"; do printf ' %s=%s' "$n" "${RCS[$n]:-?}"; done)"
+    echo "run_experiment: what the hive wrote is in $OUT"
+    exit "$2"
 }
-trap on_signal INT TERM
+trap 'on_signal INT 130' INT
+trap 'on_signal TERM 143' TERM
 
 T0=$(date +%s%N)
-echo "run_experiment: scenario $SCEN_NAME ($SCENARIO), $SHARDS shard(s), seed $SEED, ROS_DOMAIN_ID=$DOMAIN_ID (localhost only), nodes via $HOW"
+T0_S=$(date +%s)
+echo "run_experiment: scenario $SCEN_NAME ($SCENARIO), $SHARDS shard(s), seed $SEED, ROS_DOMAIN_ID=$DOMAIN_ID (localhost only; lock $LOCK_DIR/$DOMAIN_ID.lock), nodes via $HOW"
 echo "run_experiment: logs in $LOG"
 
 start field field_world field_world_node --ros-args --params-file "$CFG_FIELD" -p "scenario:=$SCENARIO"
@@ -183,16 +251,19 @@ wait "${PIDS[hive]}"
 RCS[hive]=$?
 wait "$TAIL_PID" 2>/dev/null
 T1=$(date +%s%N)
+group_alive "${PIDS[hive]}" && signal_groups hive     # anything left in the hive's process group
 
 # Did any other node die before the hive finished?
 EARLY=()
 for name in "${ORDER[@]}"; do
     [[ "$name" == hive ]] && continue
-    if ! kill -0 "${PIDS[$name]}" 2>/dev/null; then
+    if ! group_alive "${PIDS[$name]}"; then
         wait "${PIDS[$name]}" 2>/dev/null; RCS[$name]=$?; EARLY+=("$name")
     fi
 done
-stop_all
+mapfile -t REST < <(others)
+signal_groups "${REST[@]}"
+trap - INT TERM
 
 # ---------------------------------------------------------------- report
 STATUS=0
@@ -225,9 +296,9 @@ echo
 MS=$(( (T1 - T0) / 1000000 ))
 printf 'run_experiment: wall time %d.%01d s (hive %s)\n' $(( MS / 1000 )) $(( MS % 1000 / 100 )) \
     "$([[ "${RCS[hive]}" == 0 ]] && echo done || echo "FAILED, exit ${RCS[hive]}")"
-if [[ -f "$OUT/result.json" ]]; then
+if [[ -f "$OUT/result.json" && "$(stat -c %Y "$OUT/result.json")" -ge "$T0_S" ]]; then
     echo "run_experiment: results in $OUT (result.json, params.yaml, plots, ros_run.json, sorties.tsv)"
 else
-    echo "run_experiment: no result.json in $OUT; see $LOG/hive.log"
+    echo "run_experiment: no result.json written by this run in $OUT; see $LOG/hive.log"
 fi
 exit "$STATUS"

@@ -6,7 +6,8 @@
 #   4. repoint the ROS wheels' hard-coded include paths in .venv/share/**/*.cmake
 #   5. build bee_interfaces with plain cmake into the .venv prefix
 #                                                     (when bee_interfaces/ or the pins changed)
-#   6. pip install -e the four ament_python packages  (when a setup.py/setup.cfg/package.xml changed)
+#   6. pip install -e the four ament_python packages  (when a setup.py/setup.cfg/package.xml changed),
+#      then each console script also at .venv/lib/<pkg>/<exe>, where `ros2 run` and launch look
 # Each stage records a hash of its inputs in .venv/.setup-stamps/; a stage whose inputs did
 # not change is skipped. FORCE=1 re-runs every stage.
 #
@@ -207,16 +208,31 @@ fi
 
 # An editable install does not install setup.py's data_files, so link them into the venv
 # prefix by hand (as colcon --symlink-install would): the ament index marker,
-# share/<pkg>/package.xml and share/<pkg>/config/. Cheap; done on every run.
+# share/<pkg>/package.xml and share/<pkg>/{config,launch,rviz}/. Cheap; done on every run.
 for p in "${PACKAGES[@]}"; do
     mkdir -p "$VENV/share/ament_index/resource_index/packages" "$VENV/share/$p"
     ln -sfn "$REPO/$p/resource/$p" "$VENV/share/ament_index/resource_index/packages/$p"
     ln -sfn "$REPO/$p/package.xml" "$VENV/share/$p/package.xml"
-    if [[ -d "$REPO/$p/config" ]]; then
-        ln -sfn "$REPO/$p/config" "$VENV/share/$p/config"
-    else
-        rm -f "$VENV/share/$p/config"
-    fi
+    for d in config launch rviz; do
+        if [[ -d "$REPO/$p/$d" ]]; then
+            ln -sfn "$REPO/$p/$d" "$VENV/share/$p/$d"
+        else
+            rm -f "$VENV/share/$p/$d"
+        fi
+    done
+done
+
+# `ros2 run PKG EXE` and launch_ros' Node look for <prefix>/lib/PKG/EXE, where colcon puts an
+# ament_python package's console scripts (setup.cfg: install_scripts=$base/lib/PKG). The editable
+# install wrote them to .venv/bin only; copy each (a small wrapper script naming the venv's
+# python) to .venv/lib/PKG/EXE as well. Cheap; done on every run, stale ones removed.
+for p in "${PACKAGES[@]}"; do
+    rm -rf "$VENV/lib/$p"
+    for exe in $(sed -n "s/^ *'\([A-Za-z0-9_]*\) = .*:main',$/\1/p" "$REPO/$p/setup.py"); do
+        [[ -x "$VENV/bin/$exe" ]] || die "$VENV/bin/$exe missing after the install of $p"
+        mkdir -p "$VENV/lib/$p"
+        install -m 0755 "$VENV/bin/$exe" "$VENV/lib/$p/$exe"
+    done
 done
 
 log "ready: $VENV  (run with AMENT_PREFIX_PATH=$VENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)"

@@ -1,9 +1,14 @@
 """Cross-process: scripts/run_experiment.sh starts the three nodes as processes (own
-domain id, localhost only) on the small scenario with 2 shards; and a shard killed
-mid-run makes the hive name the missing shard and exit non-zero within its timeout."""
+domain id, localhost only) on the small scenario with 2 shards, from .venv/bin and through
+`ros2 run` (when a ros2 command exists); a shard killed mid-run makes the hive name the
+missing shard and exit non-zero within its timeout; SIGINT/SIGTERM to the launcher stop
+every process group and exit 130/143; a domain id held by another run is refused; bad
+option values exit 2 with one line."""
 
+import fcntl
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -19,6 +24,23 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(REPO, "scripts", "run_experiment.sh")
 SMALL = os.path.join(REPO, "tests", "data", "ros_small.yaml")
 VENV = os.path.dirname(os.path.dirname(sys.executable))
+ROS2 = shutil.which("ros2") or (os.path.join(REPO, ".ros2-tools", "bin", "ros2")
+                                if os.access(os.path.join(REPO, ".ros2-tools", "bin", "ros2"), os.X_OK) else None)
+VIAS = ["venv", pytest.param("ros2", marks=pytest.mark.skipif(
+    ROS2 is None, reason="no ros2 command (make ros2-tools builds it from ../shared/tools/ros2-cli)"))]
+
+
+def _started(line):
+    """{name: pid} of the launcher's `run_experiment: started name=pid ...` line."""
+    return {k: int(v) for k, v in (item.split("=") for item in line.split("started ", 1)[1].split())}
+
+
+def _group_gone(pgid):
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
 
 
 def _env():
@@ -27,18 +49,27 @@ def _env():
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["VENV"] = VENV
     env["GRACE"] = "3"
+    if ROS2:
+        env["PATH"] = os.path.dirname(ROS2) + os.pathsep + env.get("PATH", "")
     return env
 
 
-def test_launcher_small_scenario_two_shards(tmp_path):
+@pytest.mark.parametrize("via", VIAS)
+def test_launcher_small_scenario_two_shards(tmp_path, via):
     out = tmp_path / "run"
+    out.mkdir()
+    (out / "earlier.txt").write_text("kept")            # the launcher deletes nothing in --out
     t0 = time.monotonic()
     proc = subprocess.run(["bash", SCRIPT, "--scenario", SMALL, "--shards", "2", "--out", str(out),
-                           "--domain-id", str(allocate_domain_id()), "--seed", "2", "--budget", "40"],
+                           "--domain-id", str(allocate_domain_id()), "--seed", "2", "--budget", "40", "--via", via],
                           env=_env(), capture_output=True, text=True, timeout=150)
     wall = time.monotonic() - t0
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
-    print(f"launcher on the small scenario: {wall:.1f} s")
+    print(f"launcher on the small scenario via {via}: {wall:.1f} s")
+    assert ("nodes via ros2 run" in proc.stdout) == (via == "ros2")
+    started = [ln for ln in proc.stdout.splitlines() if ln.startswith("run_experiment: started ")]
+    assert all(_group_gone(pid) for pid in _started(started[0]).values()), "a node's process group is left"
+    assert (out / "earlier.txt").read_text() == "kept"
     for name in ("field", "swarm_0", "swarm_1", "hive"):
         assert f"  {name}" in proc.stdout
     assert "per-sortie table" in proc.stdout and f"results in {out}" in proc.stdout
@@ -69,14 +100,14 @@ def test_killed_shard_makes_the_hive_fail_in_time(tmp_path):
         for line in proc.stdout:                       # until the pids are printed
             lines.append(line)
             if line.startswith("run_experiment: started "):
-                pids = dict(item.split("=") for item in line.split("started ", 1)[1].split())
+                pids = _started(line)
                 break
         assert pids and "swarm_1" in pids, "".join(lines)
         log = out / "log" / "swarm_1.log"
         end = time.monotonic() + 60
         while time.monotonic() < end:                  # shard 1 uploads sortie 1, then dies
             if log.exists() and "sortie 1: uploaded" in log.read_text():
-                os.kill(int(pids["swarm_1"]), signal.SIGKILL)
+                os.killpg(pids["swarm_1"], signal.SIGKILL)      # the shard's whole process group
                 killed_at = time.monotonic()
                 break
             time.sleep(0.02)
@@ -96,3 +127,85 @@ def test_killed_shard_makes_the_hive_fail_in_time(tmp_path):
     run = json.loads((out / "ros_run.json").read_text())
     assert run["status"] == "failed" and "shard(s) 1" in run["message"]
     assert "swarm_1" in text and "hive       1" in text
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("via", VIAS)
+def test_signal_to_the_launcher_stops_every_node(tmp_path, via, sig, code):
+    """SIGINT/SIGTERM to the launcher mid-run: it stops the hive, then the others (each a
+    process group), leaves no process behind, keeps the output folder and exits 130/143."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen(["bash", SCRIPT, "--scenario", SMALL, "--shards", "2", "--out", str(out),
+                             "--domain-id", str(allocate_domain_id()), "--budget", "40", "--sorties", "50",
+                             "--via", via],
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pids, lines = None, []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("run_experiment: started "):
+                pids = _started(line)
+            if "sortie 2/50 done" in line:            # the run is under way
+                break
+        assert pids, "".join(lines)
+        proc.send_signal(sig)
+        rest, _ = proc.communicate(timeout=60)
+        lines.append(rest)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = "".join(lines)
+    assert proc.returncode == code, text[-3000:]
+    assert f"interrupted (SIG{sig.name[3:]})" in text
+    assert all(_group_gone(pid) for pid in pids.values()), text[-2000:]
+    assert (out / "log" / "hive.log").is_file()
+
+
+def test_a_domain_held_by_another_run_is_refused(tmp_path):
+    lock_dir = tmp_path / "locks"
+    lock_dir.mkdir()
+    domain = allocate_domain_id()
+    env = {**_env(), "BEE_DOMAIN_LOCK_DIR": str(lock_dir), "BEE_DOMAIN_RANGE": f"{domain}-{domain}"}
+    with open(lock_dir / f"{domain}.lock", "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)     # as another run of the launcher holds it
+        for extra in (["--domain-id", str(domain)], []):
+            proc = subprocess.run(["bash", SCRIPT, "--scenario", SMALL, "--out", str(tmp_path / "run"), *extra],
+                                  env=env, capture_output=True, text=True, timeout=60)
+            assert proc.returncode == 2, proc.stdout + proc.stderr
+            assert len(proc.stderr.strip().splitlines()) == 1 and str(domain) in proc.stderr
+            assert "held by another run" in proc.stderr
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("args,option", [
+    (["--budget", "1 2"], "--budget"), (["--seed", "-1"], "--seed"), (["--sortie-timeout", "nan"], "--sortie-timeout"),
+    (["--robots", "1e10"], "--robots"), (["--strategy", "open -p x:=1"], "--strategy"), (["--shards", "0"], "--shards"),
+    (["--domain-id", "300"], "--domain-id"), (["--via", "docker"], "--via"), (["--sorties"], "--sorties")])
+def test_bad_option_values_exit_2_with_one_line(tmp_path, args, option):
+    proc = subprocess.run(["bash", SCRIPT, "--out", str(tmp_path / "run"), *args], env=_env(), capture_output=True,
+                          text=True, timeout=30)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith(f"run_experiment: {option}") and len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_scenario_name_is_slugged_for_paths(tmp_path):
+    """A name with spaces and `..` neither shifts the launcher's fields nor leaves out/."""
+    import yaml
+
+    raw = yaml.safe_load(open(SMALL))
+    raw["name"] = "x/../../.. evil name"
+    scen = tmp_path / "evil.yaml"
+    scen.write_text(yaml.safe_dump(raw))
+    expected = os.path.join(REPO, "out", "experiment-x_.._.._.._evil_name-seed0")
+    shutil.rmtree(expected, ignore_errors=True)
+    try:
+        proc = subprocess.run(["bash", SCRIPT, "--scenario", str(scen), "--domain-id", str(allocate_domain_id()),
+                               "--budget", "5", "--sorties", "1", "--via", "venv"],
+                              env=_env(), capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+        assert f"results in {expected} " in proc.stdout
+        assert "wind_x:=field" not in open(os.path.join(expected, "log", "swarm_0.log")).read()
+    finally:
+        shutil.rmtree(expected, ignore_errors=True)

@@ -213,11 +213,11 @@ for p in "${PACKAGES[@]}"; do
     mkdir -p "$VENV/share/ament_index/resource_index/packages" "$VENV/share/$p"
     ln -sfn "$REPO/$p/resource/$p" "$VENV/share/ament_index/resource_index/packages/$p"
     ln -sfn "$REPO/$p/package.xml" "$VENV/share/$p/package.xml"
-    for d in config launch rviz; do
+    for d in config launch rviz; do      # a real folder of file links: ros2 launch's search does not follow a linked folder
+        rm -rf "$VENV/share/$p/$d"
         if [[ -d "$REPO/$p/$d" ]]; then
-            ln -sfn "$REPO/$p/$d" "$VENV/share/$p/$d"
-        else
-            rm -f "$VENV/share/$p/$d"
+            mkdir -p "$VENV/share/$p/$d"
+            for f in "$REPO/$p/$d"/*; do [[ -f "$f" ]] && ln -s "$f" "$VENV/share/$p/$d/"; done
         fi
     done
 done

@@ -27,9 +27,13 @@ import sys
 from rclpy.node import Node
 
 from .ros_convert import layout_to_msg, occupancy_grid_msg
-from .ros_runtime import declare_parameters, run_node
+from .ros_runtime import ParamSpec, declare_parameters, run_node
 from .scenario import load_scenario
 from .topics import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC, OCCUPANCY_TOPIC
+
+
+SPECS = {"scenario": ParamSpec("built-in scenario name (uniform, nonuniform, wind) or scenario YAML path"),
+         "frame_id": ParamSpec("frame_id of the nav_msgs/OccupancyGrid on field/occupancy")}
 
 
 class FieldWorldNode(Node):
@@ -41,7 +45,7 @@ class FieldWorldNode(Node):
         from bee_interfaces.srv import GetFieldLayout
         from nav_msgs.msg import OccupancyGrid
 
-        self.config = declare_parameters(self, {"scenario": "wind", "frame_id": "field"})
+        self.config = declare_parameters(self, {"scenario": "wind", "frame_id": "field"}, SPECS)
         self.scenario = load_scenario(self.config["scenario"])     # ScenarioError (a ValueError): exit 2
         self.layout = self.scenario.layout
         self._layout_msg = layout_to_msg(self.layout)

@@ -5,7 +5,8 @@
   shut down (SIGINT/SIGTERM), let the last messages go out, tear down, and return the
   exit code. A configuration error while building the node (``ValueError``: a bad
   parameter, a malformed scenario) prints one line naming it and returns 2.
-* :func:`declare_parameters` -- declare a node's parameters from a defaults table.
+* :func:`declare_parameters` -- declare a node's parameters from a defaults table, typed,
+  with descriptions, ranges and read-only flags (:class:`ParamSpec`, ``ros2 param describe``).
 * :class:`LayoutClient` -- ask field_world for the layout (``field/get_layout``),
   event-driven: the request goes out when the service is ready, the answer arrives in a
   done callback; a deadline ends the wait.
@@ -82,33 +83,78 @@ def exit_watchdog(code: int, seconds: float = 3.0, name: str = "node") -> thread
     return timer
 
 
-def declare_parameters(node, defaults: dict) -> dict:
-    """Declare ``defaults`` (name -> default) on ``node`` with dynamic typing -- so that
-    ``-p wind_x:=1`` (an integer) is accepted for a float parameter -- and return the
-    values, converted to the type of each default (``ValueError`` naming the parameter
-    when a value cannot be converted)."""
-    from rcl_interfaces.msg import ParameterDescriptor
+class ParamSpec:
+    """How a node parameter is declared: a description (with its unit), an inclusive range
+    ``(lo, hi)`` for a number, the allowed ``choices`` for a string, and whether it may change
+    while the node runs (``read_only=False``; default: it cannot)."""
 
+    def __init__(self, description: str, *, range=None, choices=None, read_only: bool = True):
+        self.description = description
+        self.range = range
+        self.choices = tuple(choices) if choices else None
+        self.read_only = read_only
+
+
+def _descriptor(name, default, spec):
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+    types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+    d = ParameterDescriptor(name=name, type=types[type(default)], description=spec.description if spec else "",
+                            read_only=bool(spec.read_only) if spec else True)
+    if spec and spec.range is not None:
+        lo, hi = spec.range
+        if isinstance(default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+        elif isinstance(default, int) and not isinstance(default, bool):
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+    if spec and spec.choices:
+        d.additional_constraints = "one of: " + ", ".join(spec.choices)
+    return d
+
+
+def check_choice(name, value, specs) -> str | None:
+    """The reason ``value`` is not allowed for parameter ``name`` (a string outside its
+    ``choices``), or None."""
+    spec = (specs or {}).get(name)
+    if spec and spec.choices and value not in spec.choices:
+        return f"{name}: expected one of {', '.join(spec.choices)}, got {value!r}"
+    return None
+
+
+def declare_parameters(node, defaults: dict, specs: dict | None = None) -> dict:
+    """Declare ``defaults`` (name -> default) on ``node``, each with a fixed type (the
+    default's), a description, a range and ``read_only`` from ``specs`` (name ->
+    :class:`ParamSpec`; a parameter without a spec is read-only with no description), and
+    return the values.
+
+    A set of the wrong type or out of range is refused by rclpy; an integer given for a
+    float parameter (``-p wind_x:=1``) is taken as that float. A bad start-up value raises
+    ``ValueError`` naming the parameter (the node exits 2)."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.parameter import Parameter
+
+    overrides = getattr(node, "_parameter_overrides", {})
     out = {}
     for name, default in defaults.items():
-        node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
-        value = node.get_parameter(name).value
-        if value is None:
-            value = default
+        spec = (specs or {}).get(name)
+        over = overrides.get(name)
+        if over is not None and isinstance(default, float) and not isinstance(default, bool) \
+                and over.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(over.value))
         try:
-            if isinstance(default, bool):
-                if isinstance(value, str):
-                    value = value.strip().lower() in ("1", "true", "yes", "on")
-                else:
-                    value = bool(value)
-            elif isinstance(default, int):
-                value = int(value)
-            elif isinstance(default, float):
-                value = float(value)
-            elif isinstance(default, str):
-                value = str(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name}: expected a {type(default).__name__}, got {value!r}") from None
+            node.declare_parameter(name, default, _descriptor(name, default, spec))
+        except InvalidParameterTypeException:
+            got = overrides[name].value if name in overrides else None
+            raise ValueError(f"{name}: expected a {type(default).__name__}, got {got!r}") from None
+        except InvalidParameterValueException:
+            lo, hi = spec.range if spec and spec.range else (None, None)
+            got = overrides[name].value if name in overrides else None
+            raise ValueError(f"{name}: {got!r} outside {lo}..{hi}") from None
+        value = node.get_parameter(name).value
+        reason = check_choice(name, value, specs)
+        if reason:
+            raise ValueError(reason)
         out[name] = value
     return out
 

@@ -40,14 +40,30 @@ import threading
 from rclpy.node import Node
 
 from bee_agent.broadcast import FLY, BroadcastRejected
-from field_world.ros_runtime import EXIT_FAILED, LayoutClient, declare_parameters, run_node
+from field_world.ros_runtime import EXIT_FAILED, LayoutClient, ParamSpec, declare_parameters, run_node
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .ros_convert import broadcast_from_msg, upload_to_msg
+from .micro import BACKENDS, BOUNDARIES
 from .shard import Shard, check_shard_settings
 
 DEFAULTS = {"shard_index": 0, "shard_count": 1, "wind_x": 1.0, "wind_y": -2.0, "backend": "auto",
             "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0}
+#: Descriptors (``ros2 param describe``): only the wind may change while the node runs; a new
+#: wind takes effect from the next sortie.
+SPECS = {
+    "shard_index": ParamSpec("k, 0-based index of this shard (< shard_count)", range=(0, 9998)),
+    "shard_count": ParamSpec("K, number of shards sharing the robots (the hive's shard_count)", range=(1, 9999)),
+    "wind_x": ParamSpec("x component of the wind the robots feel [ft/s]; can change between sorties",
+                        range=(-1000.0, 1000.0), read_only=False),
+    "wind_y": ParamSpec("y component of the wind the robots feel [ft/s]; can change between sorties",
+                        range=(-1000.0, 1000.0), read_only=False),
+    "backend": ParamSpec("micro-model kernel (bit-identical results)", choices=BACKENDS),
+    "boundary": ParamSpec("micro-model domain boundary", choices=BOUNDARIES),
+    "experiment_id": ParamSpec("follow only this experiment (empty: the first one broadcast)"),
+    "layout_timeout": ParamSpec("give up (exit 1) when field_world has not answered by then [s]",
+                                range=(0.1, 86400.0)),
+}
 
 
 class SwarmSimNode(Node):
@@ -58,7 +74,7 @@ class SwarmSimNode(Node):
         from bee_interfaces.msg import SortieBroadcast, VisitUpload
 
         self._SortieBroadcast = SortieBroadcast
-        self.config = cfg = declare_parameters(self, DEFAULTS)
+        self.config = cfg = declare_parameters(self, DEFAULTS, SPECS)
         check_shard_settings(shard_index=cfg["shard_index"], shard_count=cfg["shard_count"],   # ValueError: exit 2
                              backend=cfg["backend"], boundary=cfg["boundary"])
         self.shard_index, self.shard_count = cfg["shard_index"], cfg["shard_count"]
@@ -75,6 +91,7 @@ class SwarmSimNode(Node):
         self.upload_pub = self.create_publisher(VisitUpload, UPLOAD_TOPIC, UPLOAD_QOS)
         self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
                                           timeout=cfg["layout_timeout"])
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(f"shard {self.shard_index} of {self.shard_count}: wind {self.wind}, backend "
                                f"{cfg['backend']}; waiting for the field layout on {self.layout_client.service}")
 
@@ -83,6 +100,16 @@ class SwarmSimNode(Node):
         """True while a sortie is queued or being simulated."""
         with self._lock:
             return self._pending > 0
+
+    def _on_parameters_set(self, params):
+        """A new wind (accepted by the descriptors' type and range) flies from the next sortie."""
+        changed = {p.name: float(p.value) for p in params if p.name in ("wind_x", "wind_y")}
+        if changed:
+            self.wind = (changed.get("wind_x", self.wind[0]), changed.get("wind_y", self.wind[1]))
+            self.config.update(changed)
+            if self.shard is not None:
+                self.shard.set_wind(self.wind)
+            self.get_logger().info(f"wind set to {self.wind} ft/s (from the next sortie)")
 
     def _on_no_layout(self, message):
         self.get_logger().error(message)

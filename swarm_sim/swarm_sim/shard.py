@@ -97,3 +97,7 @@ class Shard:
 
 
 
+    def set_wind(self, wind) -> None:
+        """Fly the next sortie in ``wind`` (ft/s; a sortie in flight keeps its own)."""
+        self.wind = (float(wind[0]), float(wind[1]))
+        self._models = {}

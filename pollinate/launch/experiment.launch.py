@@ -1,0 +1,116 @@
+"""One pollination experiment over ROS 2: field_world, K swarm_sim shards and the hive.
+
+    ros2 launch pollinate experiment.launch.py scenario:=wind shards:=2 seed:=0 out_dir:=out/run
+    ros2 launch pollinate experiment.launch.py scenario:=tests/data/ros_small.yaml shards:=2 \\
+        robots:=300 sortie_duration:=20.0 sorties:=2 budget:=40
+
+Arguments (``ros2 launch pollinate experiment.launch.py --show-args``): ``scenario`` (a built-in
+name or a scenario YAML path), ``shards`` (K), ``seed``, ``out_dir`` (where the hive writes its
+result files; empty = nowhere), ``wind_estimation`` (true/false), and the quick-run overrides
+``robots`` (N), ``sortie_duration`` (t_s, s), ``sorties`` (beta), ``budget`` (macro evaluations
+per plan; 0 = each setting's default). Each node reads its parameter file from
+``share/<pkg>/config``; the shards get the scenario's wind (the hive never sees it), named
+``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them.
+
+When the hive exits, everything else is shut down (SIGINT, then launch's SIGTERM/SIGKILL
+escalation). The exit status of ``ros2 launch`` says whether the hive succeeded: 0 when it
+exited 0, 1 otherwise (launch reports every failure as 1; the hive's own code is in the log
+line ``hive_supervisor_node exited with code N``). A bad argument fails the launch (exit 1)
+with a message naming it.
+"""
+
+import math
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch_ros.actions import Node
+
+ARGUMENTS = [
+    ("scenario", "wind", "built-in scenario name (uniform, nonuniform, wind) or scenario YAML path"),
+    ("shards", "1", "K, number of swarm_sim shards"),
+    ("seed", "0", "planner seed and the swarm's base RNG seed"),
+    ("out_dir", "", "folder for the hive's result files (empty = none)"),
+    ("wind_estimation", "false", "closed loop: fit the unknown wind to the uploads (true/false)"),
+    ("robots", "0", "override N (0 = the scenario's)"),
+    ("sortie_duration", "0.0", "override t_s in s (0 = the scenario's)"),
+    ("sorties", "0", "override beta (0 = the scenario's)"),
+    ("budget", "0", "macro evaluations per plan call (0 = the node's default)"),
+]
+
+
+def _config(pkg):
+    return os.path.join(get_package_share_directory(pkg), "config", f"{pkg}_node.yaml")
+
+
+def _int(name, text, lo=0, hi=2**31 - 1):
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"argument {name}: expected an integer, got {text!r}") from None
+    if not lo <= value <= hi:
+        raise ValueError(f"argument {name}: {value} outside {lo}..{hi}")
+    return value
+
+
+def _float(name, text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"argument {name}: expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"argument {name}: expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def _bool(name, text):
+    t = text.strip().lower()
+    if t not in ("true", "false", "1", "0"):
+        raise ValueError(f"argument {name}: expected true or false, got {text!r}")
+    return t in ("true", "1")
+
+
+def _nodes(context):
+    from field_world.scenario import load_scenario
+
+    arg = {name: context.launch_configurations[name] for name, _, _ in ARGUMENTS}
+    scenario = arg["scenario"]
+    if os.path.isfile(scenario):
+        scenario = os.path.abspath(scenario)
+    sc = load_scenario(scenario)                   # ScenarioError (naming the key) fails the launch
+    wind = sc.wind or (0.0, 0.0)
+    shards = _int("shards", arg["shards"], 1, 9999)
+    out_dir = os.path.abspath(arg["out_dir"]) if arg["out_dir"] else ""
+    hive_params = {"scenario": scenario, "shard_count": shards, "seed": _int("seed", arg["seed"], 0, 2**63 - 1),
+                   "out_dir": out_dir, "wind_estimation": _bool("wind_estimation", arg["wind_estimation"]),
+                   "robots": _int("robots", arg["robots"]),
+                   "sortie_duration": _float("sortie_duration", arg["sortie_duration"]),
+                   "sorties": _int("sorties", arg["sorties"]), "budget": _int("budget", arg["budget"])}
+    cwd = out_dir or None
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+    field = Node(package="field_world", executable="field_world_node", name="field_world_node", output="screen",
+                 parameters=[_config("field_world"), {"scenario": scenario}], cwd=cwd)
+    swarm = [Node(package="swarm_sim", executable="swarm_sim_node", name=f"swarm_sim_{k}", output="screen",
+                  parameters=[_config("swarm_sim"), {"shard_index": k, "shard_count": shards,
+                                                     "wind_x": float(wind[0]), "wind_y": float(wind[1])}], cwd=cwd)
+             for k in range(shards)]
+    hive = Node(package="hive_supervisor", executable="hive_supervisor_node", name="hive_supervisor_node",
+                output="screen", parameters=[_config("hive_supervisor"), hive_params], cwd=cwd)
+
+    def _hive_exited(event, _context):
+        if event.returncode != 0:     # fails the launch: ros2 launch exits 1 (and shuts the rest down)
+            raise RuntimeError(f"hive_supervisor_node exited with code {event.returncode}")
+        return [LogInfo(msg="hive_supervisor_node exited with code 0; shutting the experiment down"),
+                EmitEvent(event=Shutdown(reason="the hive finished"))]
+
+    return [field, *swarm, hive,
+            RegisterEventHandler(OnProcessExit(target_action=hive, on_exit=_hive_exited))]
+
+
+def generate_launch_description():
+    return LaunchDescription([DeclareLaunchArgument(name, default_value=default, description=desc)
+                              for name, default, desc in ARGUMENTS] + [OpaqueFunction(function=_nodes)])

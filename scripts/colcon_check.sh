@@ -45,6 +45,7 @@ for exe in field_world/field_world_node swarm_sim/swarm_sim_node \
            hive_supervisor/hive_supervisor_node pollinate/pollinate; do
     check "${exe%%/*}/lib/$exe"          # where `ros2 run PKG EXE` looks
 done
+check pollinate/share/pollinate/launch/experiment.launch.py   # ros2 launch pollinate experiment.launch.py
 check field_world/lib/python3.11/site-packages/field_world/scenarios/uniform.yaml
 check hive_supervisor/lib/python3.11/site-packages/hive_supervisor/data/params/paper-table-2.yaml
 for p in field_world hive_supervisor swarm_sim; do

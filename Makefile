@@ -46,7 +46,7 @@ ros2-tools: setup
 
 # with the ros2 tools on PATH when they were built (tests/test_ros_cli.py skips without them)
 test: setup ros2-tools
-	cd $(REPO) && PATH="$(if $(wildcard $(ROS2_TOOLS)/bin/ros2),$(ROS2_TOOLS)/bin:)$$PATH" $(PY) -m pytest tests $(PYTEST_ARGS)
+	cd $(REPO) && PATH="$$(test -x $(ROS2_TOOLS)/bin/ros2 && echo $(ROS2_TOOLS)/bin:)$$PATH" $(PY) -m pytest tests $(PYTEST_ARGS)
 
 # the main job: the built-in wind scenario, closed loop, through the three node processes over DDS
 run: setup

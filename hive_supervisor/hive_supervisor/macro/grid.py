@@ -53,6 +53,15 @@ class CellGrid:
         Index of the east, west, north, south neighbour, -1 across the boundary.
     num_layout_cells : int
         ``M`` of the layout (the length of :meth:`aggregate`'s result).
+    width, spacing : float arrays (4, m) or None
+        Graded grids only (:func:`build_margin_grid`; None on the uniform grids): the
+        cell's own width along the axis of each direction (``hx`` for east/west, ``hy``
+        for north/south) and the distance from its centre to the neighbour's centre
+        in that direction (across the outer boundary: to a ghost cell of the same width,
+        as eq. (4) has it on the uniform grids).
+    share : float array (m,) or None
+        Graded grids only: the fraction of its parent layout cell's area that each
+        cell covers (0 in the margin, whose ``parent`` is -1).
     """
 
     nx: int
@@ -66,6 +75,15 @@ class CellGrid:
     edge_y: np.ndarray
     neighbours: np.ndarray
     num_layout_cells: int
+    width: np.ndarray | None = None
+    spacing: np.ndarray | None = None
+    share: np.ndarray | None = None
+
+    @property
+    def uniform(self) -> bool:
+        """True for the uniform grids of :func:`build_grid` (every cell of side ``l``);
+        False for the graded grids of :func:`build_margin_grid`."""
+        return self.width is None
 
     @property
     def size(self) -> int:
@@ -75,6 +93,10 @@ class CellGrid:
     def aggregate(self, values) -> np.ndarray:
         """Sum per-internal-cell ``values`` (m,) onto the layout's cells (M,) (the
         identity when ``refine == 1``)."""
+        if self.share is not None:
+            inside = self.parent >= 0
+            return np.bincount(self.parent[inside], weights=np.asarray(values)[inside],
+                               minlength=self.num_layout_cells)
         if self.refine == 1:
             return values
         return np.bincount(self.parent, weights=values, minlength=self.num_layout_cells)
@@ -82,9 +104,18 @@ class CellGrid:
     def to_internal(self, values) -> np.ndarray:
         """Per-layout-cell ``values`` (M,) read on each internal cell (m,) (the
         identity when ``refine == 1``)."""
+        if self.share is not None:
+            return np.where(self.parent >= 0, np.asarray(values)[np.maximum(self.parent, 0)], 0.0)
         if self.refine == 1:
             return values
         return np.asarray(values)[self.parent]
+
+    def split(self, values) -> np.ndarray:
+        """Per-layout-cell amounts ``values`` (M,) spread over the internal cells (m,) in
+        proportion to area (what :meth:`aggregate` sums back; 0 in the margin)."""
+        if self.share is not None:
+            return self.to_internal(values) * self.share
+        return np.asarray(values)[self.parent] / self.refine ** 2
 
 
 def build_grid(layout, refine: int = 1) -> CellGrid:
@@ -110,3 +141,83 @@ def build_grid(layout, refine: int = 1) -> CellGrid:
     return CellGrid(nx=nx, ny=ny, l=l, refine=r, parent=parent, row=row, flower=row > 0,
                     edge_x=np.stack(xe), edge_y=np.stack(ye), neighbours=nbr,
                     num_layout_cells=layout.num_cells)
+
+
+def margin_widths(h0: float, extent: float, growth: float) -> list:
+    """Widths of the margin cells leaving the field on one side: the first ``h0``, each
+    next one ``growth`` times wider, until they cover ``extent`` (the last one is cut to
+    fit, or merged into its neighbour when it would be under half of it)."""
+    out, total, h = [], 0.0, float(h0)
+    while total < extent - 1e-9:
+        w = min(h, extent - total)
+        if out and w < 0.5 * out[-1]:
+            out[-1] += w
+        else:
+            out.append(w)
+        total += w
+        h *= growth
+    return out
+
+
+def build_margin_grid(layout, *, refine=(1, 1), margin=(0.0, 0.0, 0.0, 0.0), growth=2.0,
+                      first=None) -> CellGrid:
+    """A graded tensor-product grid: the field's cells cut into ``refine = (rx, ry)``
+    sub-cells, surrounded by a margin of ``margin = (west, east, south, north)`` ft of
+    cells outside the domain (no flowers, ``parent`` -1) whose widths start at ``first``
+    (default: the field's sub-cell width) and grow by ``growth`` outwards
+    (:func:`margin_widths`).
+
+    The margin models the paper's unbounded environment (Section III-B) around the
+    modelled domain: robots that leave the field are not lost at its edge (eq. 4) but
+    keep flying in the margin and may come back; only the margin's outer edge loses them.
+    Column ``i`` has width ``hx[i]``, row ``j`` height ``hy[j]``; each cell records its
+    width and the distance to its neighbours' centres per direction (``width``,
+    ``spacing``), from which :func:`hive_supervisor.macro.rates.transfer_rates` builds
+    the finite-volume rates. With no margin and ``refine = (r, r)`` the geometry is
+    that of :func:`build_grid` ``(layout, r)``.
+    """
+    rx, ry = (int(refine[0]), int(refine[1]))
+    if rx < 1 or ry < 1:
+        raise ValueError("refine: both factors must be >= 1")
+    l0 = layout.cell_size
+    ox, oy = layout.origin
+    fx, fy = l0 / rx, l0 / ry
+    west, east, south, north = (float(m) for m in margin)
+    if min(west, east, south, north) < 0:
+        raise ValueError("margin: must be >= 0 on every side")
+    gx = fx if first is None else float(first)
+    gy = fy if first is None else float(first)
+    mw, me = margin_widths(gx, west, growth), margin_widths(gx, east, growth)
+    ms, mn = margin_widths(gy, south, growth), margin_widths(gy, north, growth)
+    hx = np.array(mw[::-1] + [fx] * (layout.nx * rx) + me)
+    hy = np.array(ms[::-1] + [fy] * (layout.ny * ry) + mn)
+    # column / row boundaries; field boundaries from integer indices (bit-identical edges)
+    xb = np.concatenate([ox - np.cumsum(mw[::-1])[::-1] if mw else [], ox + np.arange(layout.nx * rx + 1) * fx,
+                         ox + layout.nx * l0 + np.cumsum(me) if me else []])
+    yb = np.concatenate([oy - np.cumsum(ms[::-1])[::-1] if ms else [], oy + np.arange(layout.ny * ry + 1) * fy,
+                         oy + layout.ny * l0 + np.cumsum(mn) if mn else []])
+    nx, ny = hx.size, hy.size
+    m = nx * ny
+    ix = np.arange(m) % nx
+    iy = np.arange(m) // nx
+    jx, jy = ix - len(mw), iy - len(ms)                     # field sub-cell indices
+    inside = (jx >= 0) & (jx < layout.nx * rx) & (jy >= 0) & (jy < layout.ny * ry)
+    parent = np.where(inside, (jy // ry) * layout.nx + (jx // rx), -1)
+    row = np.where(inside, layout.row_of_cell[np.maximum(parent, 0)], 0)
+    xc = 0.5 * (xb[ix] + xb[ix + 1])
+    yc = 0.5 * (yb[iy] + yb[iy + 1])
+    xe = [xb[ix + 1], xb[ix], xc, xc]
+    ye = [yc, yc, yb[iy + 1], yb[iy]]
+    nbr = np.full((4, m), -1, dtype=np.int64)
+    width = np.stack([hx[ix], hx[ix], hy[iy], hy[iy]])
+    spacing = width.copy()                                  # across the outer edge: a ghost cell alike
+    for d, (dx, dy) in enumerate(DIRECTIONS):
+        kx, ky = ix + dx, iy + dy
+        ok = (kx >= 0) & (kx < nx) & (ky >= 0) & (ky < ny)
+        nbr[d, ok] = (ky * nx + kx)[ok]
+        other = np.where(d < 2, hx[np.clip(kx, 0, nx - 1)], hy[np.clip(ky, 0, ny - 1)])
+        spacing[d, ok] = 0.5 * (width[d, ok] + other[ok])
+    share = np.where(inside, 1.0 / (rx * ry), 0.0)
+    return CellGrid(nx=nx, ny=ny, l=min(fx, fy), refine=max(rx, ry), parent=parent, row=row, flower=row > 0,
+                    edge_x=np.stack(xe), edge_y=np.stack(ye), neighbours=nbr, num_layout_cells=layout.num_cells,
+                    width=width, spacing=spacing, share=share)

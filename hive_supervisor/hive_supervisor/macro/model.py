@@ -24,6 +24,8 @@ from .grid import CellGrid, build_grid
 from .integrators import (BACKENDS, INTEGRATORS, euler_coefficients, euler_step_matrix, numba_available,
                           positivity_substeps, run_euler_numba, run_euler_numba_batch, run_euler_numpy,
                           run_expm)
+from .accurate import DEFAULT as ACCURATE_DEFAULT
+from .accurate import accurate_grid, accurate_step
 from .rates import SCHEMES, Stencil, transfer_rates
 
 
@@ -70,13 +72,22 @@ class MacroModel:
         is reflecting and ``K`` conserves robots.
     refine : int
         Refinement factor of the internal grid for ``scheme="fine"`` (ignored otherwise).
+    boundary : None, "unbounded" or "absorbing"
+        The domain's edge. ``scheme="accurate"``: ``"unbounded"`` (default; the paper's
+        environment, a margin robots come back from) or ``"absorbing"`` (eq. 4 at the
+        field's edge); every other scheme is ``"absorbing"`` (eq. 4; None means that).
+    accurate_options : AccurateOptions or None
+        Grid and step of ``scheme="accurate"`` (default
+        :data:`hive_supervisor.macro.accurate.DEFAULT`). That scheme integrates at its
+        own step ``t_s / ceil(t_s / time_step)`` (attribute ``dt``), not at ``dt``.
     threads : int or None
         Threads for :meth:`sortie_visits_batch` with the numba backend (default: the
         number of CPU cores); results do not depend on it.
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, scheme="paper", integrator="euler",
-                 drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None):
+                 drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None, boundary=None,
+                 accurate_options=None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
         if integrator not in INTEGRATORS:
@@ -97,10 +108,23 @@ class MacroModel:
             raise ImportError("backend='numba' requested but numba is not importable")
         self.backend = backend
         self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
-        self.refine = int(refine) if scheme == "fine" else 1
-        if self.refine < 1:
-            raise ValueError("refine must be >= 1")
-        self.grid: CellGrid = build_grid(layout, self.refine)
+        if scheme == "accurate":
+            self.boundary = "unbounded" if boundary is None else boundary
+            self.accurate_options = accurate_options or ACCURATE_DEFAULT
+            grid = accurate_grid(layout, self.accurate_options, self.boundary)
+            self.refine = grid.refine
+            self.dt = accurate_step(self.accurate_options, self.sortie_duration, self.dt)
+        else:
+            if boundary not in (None, "absorbing"):
+                raise ValueError(f"boundary {boundary!r}: scheme {scheme!r} loses robots at the field's edge "
+                                 "(eq. 4, 'absorbing'); 'unbounded' needs scheme 'accurate'")
+            self.boundary = "absorbing"
+            self.accurate_options = None
+            self.refine = int(refine) if scheme == "fine" else 1
+            if self.refine < 1:
+                raise ValueError("refine must be >= 1")
+            grid = build_grid(layout, self.refine)
+        self.grid: CellGrid = grid
         """The internal grid (the layout's cells, or their ``refine x refine`` sub-cells)."""
         self.nx, self.ny = self.grid.nx, self.grid.ny
         self.l = self.grid.l
@@ -131,9 +155,9 @@ class MacroModel:
                               drift=self.drift, boundary_loss=self.boundary_loss)
 
     def substeps(self, params=None) -> int:
-        """Euler sub-steps per ``dt``: 1 except for ``"fine"``, where it is the smallest
-        count keeping ``dt_sub (sum of out rates + k_hov) <= 1`` (positivity)."""
-        if self.scheme != "fine":
+        """Euler sub-steps per ``dt``: 1 except for ``"fine"`` and ``"accurate"``, where it is
+        the smallest count keeping ``dt_sub (sum of out rates + k_hov) <= 1`` (positivity)."""
+        if self.scheme not in ("fine", "accurate"):
             return 1
         return positivity_substeps(self.stencil(params), self.dt)
 
@@ -161,6 +185,8 @@ class MacroModel:
         """Section IV: ``floor(N/M_H + 0.5)`` flying robots in each hive cell (split
         evenly over the sub-cells of the internal grid for ``"fine"``)."""
         pop = self.layout.initial_hive_population(n_robots)
+        if not self.grid.uniform:
+            return self.grid.split(pop)
         return pop[self.grid.parent] / self.refine ** 2
 
     def aggregate(self, values) -> np.ndarray:
@@ -237,6 +263,6 @@ class MacroModel:
                                     threads=self.threads)                  # (M_int, B)
         kh = np.stack([st.k_hov for st in sts], axis=-1)
         vis = (dt * kh * acc).T
-        if self.refine == 1:
+        if self.refine == 1 and self.grid.uniform:
             return vis
         return np.stack([self.aggregate(v) for v in vis])

@@ -39,7 +39,7 @@ import numpy as np
 
 from bee_agent.velocity import velocity_field
 
-SCHEMES = ("paper", "upwind", "upwind-corrected", "fine")
+SCHEMES = ("paper", "upwind", "upwind-corrected", "fine", "accurate")
 """Names of the transfer-rate schemes (see :data:`SCHEME_DOCS`)."""
 
 SCHEME_DOCS = {
@@ -50,6 +50,9 @@ SCHEME_DOCS = {
                         "removed from D per edge, floored at zero (rates >= 0).",
     "fine": "upwind-corrected on an internal grid refined by `refine` (default 2, cells l/refine), "
             "Euler sub-stepped if needed for positivity, aggregated to the layout's cells.",
+    "accurate": "the unbounded environment (Section III-B): a margin of cells around the field that robots "
+                "fly back from, upwind-corrected on the field's cells cut 2 x 3, Euler at the coarsest "
+                "positive step; within 3 % of the micro model on Tables II-IV (hive_supervisor.macro.accurate).",
 }
 
 
@@ -78,6 +81,10 @@ def transfer_rates(grid, params, *, scheme: str, switch_x: float, drift=(0.0, 0.
     row on flower cells (eq. 8). ``params`` is a :class:`bee_agent.params.SortieParams`
     with one hover rate per row, ``switch_x`` the abscissa ``x_{r_v}`` of eq. (1).
     """
+    if scheme == "accurate" or not grid.uniform:
+        if scheme not in ("accurate", "upwind-corrected", "fine"):
+            raise ValueError(f"scheme {scheme!r}: a graded grid takes the upwind-corrected rates only")
+        return graded_rates(grid, params, switch_x=switch_x, drift=drift, boundary_loss=boundary_loss)
     l, D = grid.l, params.diffusion
     vx, vy = velocity_field(grid.edge_x, grid.edge_y, speed=params.speed, beacon_xy=params.beacon_xy,
                             switch_x=switch_x, wind=drift)
@@ -94,6 +101,35 @@ def transfer_rates(grid, params, *, scheme: str, switch_x: float, drift=(0.0, 0.
         k = np.maximum(kd - kv2, 0.0) + kv1
     else:
         raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
+    has_nbr = grid.neighbours >= 0
+    rates = np.where(has_nbr, k, 0.0)
+    loss = np.where(has_nbr, 0.0, k).sum(axis=0) if boundary_loss else np.zeros(grid.size)
+    khov = np.zeros(grid.size)
+    khov[grid.flower] = params.hover_rate_per_row[grid.row[grid.flower] - 1]     # eq. (8)
+    return Stencil(rates=rates, loss=loss, k_hov=khov)
+
+
+def graded_rates(grid, params, *, switch_x: float, drift=(0.0, 0.0), boundary_loss: bool = True) -> Stencil:
+    """Finite-volume rates of reactions (3), (4), (8) on a graded grid
+    (:func:`hive_supervisor.macro.grid.build_margin_grid`): upwind-corrected (the
+    ``"upwind-corrected"`` choice of eqs. 5-7) with each cell's own width ``h_i`` and the
+    centre distance ``s_ij`` to its neighbour:
+
+    ``k_ij = max(D - |v_n| s_ij / 2, 0) / (s_ij h_i) + max(v_n, 0) / h_i``,
+
+    the diffusive flux ``D (c_i - c_j) / s_ij`` through the shared face minus the upwind
+    flux's numerical diffusion ``|v_n| s_ij / 2``, plus the upwind donor flux ``v_n c_i``
+    (``c`` = robots per area; on a uniform grid ``s = h = l`` and this is eq. (5) with
+    eq. (6) and the correction of ``"upwind-corrected"``). The velocity is eq. (1) plus ``drift`` at the
+    midpoint of the shared edge, in the margin as in the field (the environment is
+    unbounded). Rates across the grid's outer edge form the loss of eq. (4).
+    """
+    D = params.diffusion
+    vx, vy = velocity_field(grid.edge_x, grid.edge_y, speed=params.speed, beacon_xy=params.beacon_xy,
+                            switch_x=switch_x, wind=drift)
+    vn = np.stack([vx[0], -vx[1], vy[2], -vy[3]])
+    s, h = grid.spacing, grid.width
+    k = np.maximum(D - 0.5 * np.abs(vn) * s, 0.0) / (s * h) + np.maximum(vn, 0.0) / h
     has_nbr = grid.neighbours >= 0
     rates = np.where(has_nbr, k, 0.0)
     loss = np.where(has_nbr, 0.0, k).sum(axis=0) if boundary_loss else np.zeros(grid.size)

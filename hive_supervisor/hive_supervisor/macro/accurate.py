@@ -1,0 +1,93 @@
+"""The ``"accurate"`` scheme: the paper's unbounded environment on a graded grid.
+
+The paper considers the environment unbounded (Section III-B) but its macro model loses
+every robot that crosses the modelled domain's edge (eq. 4), while a micro robot that
+leaves the field keeps flying and may come back. With the hive 4 ft from the west edge,
+and robots that leave north or south often flying on along the edge, that loss is the
+largest part of the macro/micro gap at l = 4 ft (measured by ``pollinate fidelity``; the
+README's accuracy table). The ``"accurate"`` scheme therefore
+
+* surrounds the field with a **margin** of cells outside the domain (no flowers), in which
+  robots keep flying along eq. (1) (plus the drift) and diffusing, and from which they
+  may come back; only the margin's outer edge loses robots (eq. 4 moved outwards). The
+  margin's cells grow geometrically outwards (:func:`hive_supervisor.macro.grid.margin_widths`)
+  and are aggregated away: the results live on the layout's cells, as for every scheme;
+* cuts each field cell into ``refine = (rx, ry)`` sub-cells and uses the
+  ``"upwind-corrected"`` rates (donor cell with the upwind scheme's numerical diffusion
+  removed from D, floored at 0; finite volumes on the graded grid,
+  :func:`hive_supervisor.macro.rates.graded_rates`): positive and less diffusive;
+* integrates by explicit Euler (eq. 13) at the coarsest step that keeps every population
+  non-negative: the sortie is cut into ``ceil(t_s / time_step)`` steps and each step into
+  the positivity sub-steps of :func:`hive_supervisor.macro.integrators.positivity_substeps`
+  (the visit map changes by under 0.01 % between 0.05 s and 0.25 s steps at this grid;
+  the numerical diffusion is a matter of the cells, not of the step).
+
+``boundary="absorbing"`` keeps the same discretisation without the margin (robots lost at
+the field's edge, as eq. 4 and as ``swarm_sim``'s ``boundary="absorbing"``).
+
+Readings and limits (measured, see the README): the defaults are the cheapest measured
+combination within 3 % of the micro model on the paper's Tables II-IV; parameter sets whose
+visits come from the tail of a diagonal fan of robots (beacon far north or south of the
+hive) stay further off, because a positive 5-point scheme's cross-stream numerical
+diffusion ``(v h / 2) |sin 2a| (|sin a| + |cos a|) / 2`` (flow at angle ``a`` to the grid)
+only shrinks with the cell size ``h``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from .grid import build_margin_grid
+
+BOUNDARIES = ("unbounded", "absorbing")
+"""Readings of the domain's edge for the ``"accurate"`` scheme: ``"unbounded"`` (the
+paper's environment, Section III-B: a margin robots can come back from) or
+``"absorbing"`` (eq. 4 at the field's edge)."""
+
+
+@dataclass(frozen=True)
+class AccurateOptions:
+    """Grid and step of the ``"accurate"`` scheme (see the module docstring).
+
+    ``refine``: sub-cells per field cell along x and y; ``margin``: width in ft of the
+    margin west, east, south, north of the field; ``growth``: width ratio of successive
+    margin cells; ``first``: width of the margin cells next to the field (default the
+    layout's cell size ``l``); ``time_step``: the largest Euler step in s (None: the
+    model's ``dt``), cut further for positivity.
+    """
+
+    refine: tuple = (2, 3)
+    margin: tuple = (12.0, 12.0, 24.0, 24.0)
+    growth: float = 2.0
+    first: float | None = None
+    time_step: float | None = 0.25
+
+    def with_(self, **kw) -> "AccurateOptions":
+        """A copy with some options replaced."""
+        return replace(self, **kw)
+
+
+DEFAULT = AccurateOptions()
+"""The options of ``MacroModel(scheme="accurate")``."""
+
+
+def accurate_grid(layout, options: AccurateOptions = DEFAULT, boundary: str = "unbounded"):
+    """The internal grid of the ``"accurate"`` scheme: the field refined by
+    ``options.refine``, with the margin of ``options`` (``boundary="unbounded"``) or none
+    (``"absorbing"``: robots are lost at the field's edge, eq. 4)."""
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary {boundary!r}: expected one of {', '.join(BOUNDARIES)}")
+    margin = options.margin if boundary == "unbounded" else (0.0, 0.0, 0.0, 0.0)
+    first = layout.cell_size if options.first is None else options.first
+    return build_margin_grid(layout, refine=options.refine, margin=margin, growth=options.growth, first=first)
+
+
+def accurate_step(options: AccurateOptions, sortie_duration: float, dt: float) -> float:
+    """The Euler step of the ``"accurate"`` scheme before positivity sub-steps:
+    ``t_s / ceil(t_s / time_step)`` (a whole number of steps per sortie), or ``dt``."""
+    if options.time_step is None:
+        return dt
+    if not options.time_step > 0:
+        raise ValueError(f"accurate time_step: must be > 0, got {options.time_step}")
+    return sortie_duration / math.ceil(sortie_duration / float(options.time_step) - 1e-9)

@@ -17,10 +17,12 @@ README's accuracy table). The ``"accurate"`` scheme therefore
   removed from D, floored at 0; finite volumes on the graded grid,
   :func:`hive_supervisor.macro.rates.graded_rates`): positive and less diffusive;
 * integrates by explicit Euler (eq. 13) at the coarsest step that keeps every population
-  non-negative: the sortie is cut into ``ceil(t_s / time_step)`` steps and each step into
-  the positivity sub-steps of :func:`hive_supervisor.macro.integrators.positivity_substeps`
-  (the visit map changes by under 0.01 % between 0.05 s and 0.25 s steps at this grid;
-  the numerical diffusion is a matter of the cells, not of the step).
+  non-negative: the sortie is cut into ``ceil(t_s / time_step)`` steps (default 1 s) and
+  each step into the positivity sub-steps of
+  :func:`hive_supervisor.macro.integrators.positivity_substeps` (0.07-0.2 s within the
+  paper's bounds). The visit map changes by under 0.1 % between 0.05 s steps and these
+  (measured on Tables II-IV and random sets): at this grid the error is the cells'
+  numerical diffusion, not the step; the coarse step pays for the finer cells.
 
 ``boundary="absorbing"`` keeps the same discretisation without the margin (robots lost at
 the field's edge, as eq. 4 and as ``swarm_sim``'s ``boundary="absorbing"``).
@@ -58,10 +60,10 @@ class AccurateOptions:
     """
 
     refine: tuple = (2, 3)
-    margin: tuple = (12.0, 12.0, 24.0, 24.0)
+    margin: tuple = (4.0, 4.0, 12.0, 12.0)
     growth: float = 2.0
     first: float | None = None
-    time_step: float | None = 0.25
+    time_step: float | None = 1.0
 
     def with_(self, **kw) -> "AccurateOptions":
         """A copy with some options replaced."""

@@ -35,8 +35,9 @@ class MacroResult:
 
     ``fly``, ``hover``, ``visits`` are (M,) arrays (``visits`` counts the visits
     accrued during the run, ``mu_V(t) - mu_V(0)``); ``lost`` is the expected number
-    of robots that left the domain (eq. 4); ``steps`` the Euler steps taken (0 for
-    ``expm``).
+    of robots that left the domain (eq. 4; for ``scheme="accurate"``: lost past the
+    margin's outer edge or still flying in the margin); ``steps`` the Euler steps taken
+    (0 for ``expm``).
     """
 
     fly: np.ndarray
@@ -223,7 +224,10 @@ class MacroModel:
     def simulate(self, params, n_robots, *, t=None) -> MacroResult:
         """Run one sortie (or ``t`` seconds) from the hive; the state on the layout's cells."""
         fly, hov, vis, lost, steps = self._run(params, n_robots, t)
-        return MacroResult(fly=self.aggregate(fly), hover=self.aggregate(hov), visits=self.aggregate(vis),
+        fly_field = self.aggregate(fly)
+        if not self.grid.uniform:      # robots flying in the margin are outside the domain too
+            lost += float(fly.sum() - fly_field.sum())
+        return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=self.aggregate(vis),
                            lost=lost, steps=steps)
 
     def sortie_state(self, params, n_robots, *, t=None):

@@ -204,3 +204,30 @@ def test_accurate_on_seeded_random_sets():
         err_paper = fidelity.l1_error(fidelity.macro_visits(sc, [p], "paper"), micro, fl)
         assert err <= 0.15 + noise, (p, err, noise)
         assert err < err_paper, (p, err, err_paper)
+
+
+# ------------------------------------------------------------------------------ the report
+def test_fidelity_table_has_every_scheme_and_both_micro_boundaries():
+    case_list = fidelity.cases(random=1, seed=3, tables=())
+    res = fidelity.fidelity_table(case_list, runs=3, seed=0)
+    text = fidelity.format_table(res)
+    for v in [s for s in SCHEMES] + ["accurate, absorbing"]:
+        assert v in res["variants"] and v in text
+    (label, sc, params), = case_list
+    for b in ("unbounded", "absorbing"):
+        per_run = micro_runs(sc, params, runs=3, seed=0, boundary=b).sum(axis=1)
+        macro = fidelity.macro_visits(sc, params, "accurate")
+        fl = sc.layout.flower_mask
+        assert res["error"]["accurate", b, label] == pytest.approx(
+            np.abs(macro - per_run.mean(axis=0))[fl].sum() / per_run.mean(axis=0)[fl].sum(), rel=1e-12)
+        assert f"| {label} | {b} |" in text
+
+
+@pytest.mark.parametrize("argv,named", [(["--runs", "0"], "--runs"), (["--random", "-1"], "--random"),
+                                        (["--cost-repeats", "-2"], "--cost-repeats")])
+def test_fidelity_bad_options_exit_2(capsys, argv, named):
+    from pollinate.cli import main
+
+    assert main(["fidelity", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and named in err[0]

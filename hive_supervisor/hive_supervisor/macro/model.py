@@ -244,12 +244,14 @@ class MacroModel:
     def sortie_visits_batch(self, params_list, n_robots) -> np.ndarray:
         """:meth:`sortie_visits` for each parameter set, (B, M). With the numba Euler
         backend all sets advance together in one compiled loop (batch innermost), in
-        chunks on ``threads`` threads (the result does not depend on the thread count)."""
+        chunks on ``threads`` threads (the result does not depend on the thread count);
+        ``scheme="accurate"`` runs the sets one by one (measured faster on its larger grid)."""
         params_list = [self._params(p) for p in params_list]
         B = len(params_list)
         if B == 0:
             return np.zeros((0, self.layout.num_cells))
-        if self.integrator != "euler" or self.backend != "numba":
+        if self.integrator != "euler" or self.backend != "numba" or self.scheme == "accurate":
+            # "accurate": its grid (~6000 cells) makes the 16-set chunks memory bound, slower than singles
             return np.stack([self.sortie_visits(p, n_robots) for p in params_list])
         nsubs = [self.substeps(p) for p in params_list]
         out = np.empty((B, self.layout.num_cells))

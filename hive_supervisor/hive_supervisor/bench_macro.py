@@ -93,7 +93,8 @@ def bench_macro(*, repeats=5, batch=64, scenario="uniform", schemes=SCHEMES, qui
             for backend in (backends if integrator == "euler" else ["numpy"]):
                 mdl = MacroModel.from_scenario(sc, scheme=scheme, integrator=integrator, backend=backend)
                 t = _best(lambda: mdl.sortie_visits(p, n_robots), repeats if integrator == "euler" else max(1, repeats // 2))
-                note = f"refine={mdl.refine}, substeps={mdl.substeps(p)}" if scheme == "fine" else ""
+                note = (f"{mdl.nx}x{mdl.ny} cells, step {mdl.dt:g} s, substeps={mdl.substeps(p)}"
+                        if scheme in ("fine", "accurate") else "")
                 rows.append({"case": f"sortie {scheme}/{integrator}/{backend}", "ms": 1e3 * t,
                              "speedup": t_base / t, "note": note})
 

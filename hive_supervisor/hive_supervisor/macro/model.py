@@ -25,6 +25,8 @@ from .integrators import (BACKENDS, INTEGRATORS, euler_coefficients, euler_step_
                           positivity_substeps, run_euler_numba, run_euler_numba_batch,
                           run_euler_numba_batch_padded, run_euler_numpy,
                           run_expm)
+from .accurate import DEFAULT as ACCURATE_DEFAULT
+from .accurate import accurate_grid, accurate_step
 from .rates import SCHEMES, Stencil, transfer_rates
 
 
@@ -34,8 +36,9 @@ class MacroResult:
 
     ``fly``, ``hover``, ``visits`` are (M,) arrays (``visits`` counts the visits
     accrued during the run, ``mu_V(t) - mu_V(0)``); ``lost`` is the expected number
-    of robots that left the domain (eq. 4); ``steps`` the Euler steps taken (0 for
-    ``expm``).
+    of robots that left the domain (eq. 4; for ``scheme="accurate"``: lost past the
+    margin's outer edge or still flying in the margin); ``steps`` the Euler steps taken
+    (0 for ``expm``).
     """
 
     fly: np.ndarray
@@ -71,13 +74,22 @@ class MacroModel:
         is reflecting and ``K`` conserves robots.
     refine : int
         Refinement factor of the internal grid for ``scheme="fine"`` (ignored otherwise).
+    boundary : None, "unbounded" or "absorbing"
+        The domain's edge. ``scheme="accurate"``: ``"unbounded"`` (default; the paper's
+        environment, a margin robots come back from) or ``"absorbing"`` (eq. 4 at the
+        field's edge); every other scheme is ``"absorbing"`` (eq. 4; None means that).
+    accurate_options : AccurateOptions or None
+        Grid and step of ``scheme="accurate"`` (default
+        :data:`hive_supervisor.macro.accurate.DEFAULT`). That scheme integrates at its
+        own step ``t_s / ceil(t_s / time_step)`` (attribute ``dt``), not at ``dt``.
     threads : int or None
         Threads for :meth:`sortie_visits_batch` with the numba backend (default: the
         number of CPU cores); results do not depend on it.
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, scheme="paper", integrator="euler",
-                 drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None):
+                 drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None, boundary=None,
+                 accurate_options=None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
         if integrator not in INTEGRATORS:
@@ -98,10 +110,23 @@ class MacroModel:
             raise ImportError("backend='numba' requested but numba is not importable")
         self.backend = backend
         self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
-        self.refine = int(refine) if scheme == "fine" else 1
-        if self.refine < 1:
-            raise ValueError("refine must be >= 1")
-        self.grid: CellGrid = build_grid(layout, self.refine)
+        if scheme == "accurate":
+            self.boundary = "unbounded" if boundary is None else boundary
+            self.accurate_options = accurate_options or ACCURATE_DEFAULT
+            grid = accurate_grid(layout, self.accurate_options, self.boundary)
+            self.refine = grid.refine
+            self.dt = accurate_step(self.accurate_options, self.sortie_duration, self.dt)
+        else:
+            if boundary not in (None, "absorbing"):
+                raise ValueError(f"boundary {boundary!r}: scheme {scheme!r} loses robots at the field's edge "
+                                 "(eq. 4, 'absorbing'); 'unbounded' needs scheme 'accurate'")
+            self.boundary = "absorbing"
+            self.accurate_options = None
+            self.refine = int(refine) if scheme == "fine" else 1
+            if self.refine < 1:
+                raise ValueError("refine must be >= 1")
+            grid = build_grid(layout, self.refine)
+        self.grid: CellGrid = grid
         """The internal grid (the layout's cells, or their ``refine x refine`` sub-cells)."""
         self.nx, self.ny = self.grid.nx, self.grid.ny
         self.l = self.grid.l
@@ -132,9 +157,9 @@ class MacroModel:
                               drift=self.drift, boundary_loss=self.boundary_loss)
 
     def substeps(self, params=None) -> int:
-        """Euler sub-steps per ``dt``: 1 except for ``"fine"``, where it is the smallest
-        count keeping ``dt_sub (sum of out rates + k_hov) <= 1`` (positivity)."""
-        if self.scheme != "fine":
+        """Euler sub-steps per ``dt``: 1 except for ``"fine"`` and ``"accurate"``, where it is
+        the smallest count keeping ``dt_sub (sum of out rates + k_hov) <= 1`` (positivity)."""
+        if self.scheme not in ("fine", "accurate"):
             return 1
         return positivity_substeps(self.stencil(params), self.dt)
 
@@ -162,6 +187,8 @@ class MacroModel:
         """Section IV: ``floor(N/M_H + 0.5)`` flying robots in each hive cell (split
         evenly over the sub-cells of the internal grid for ``"fine"``)."""
         pop = self.layout.initial_hive_population(n_robots)
+        if not self.grid.uniform:
+            return self.grid.split(pop)
         return pop[self.grid.parent] / self.refine ** 2
 
     def aggregate(self, values) -> np.ndarray:
@@ -198,7 +225,10 @@ class MacroModel:
     def simulate(self, params, n_robots, *, t=None) -> MacroResult:
         """Run one sortie (or ``t`` seconds) from the hive; the state on the layout's cells."""
         fly, hov, vis, lost, steps = self._run(params, n_robots, t)
-        return MacroResult(fly=self.aggregate(fly), hover=self.aggregate(hov), visits=self.aggregate(vis),
+        fly_field = self.aggregate(fly)
+        if not self.grid.uniform:      # robots flying in the margin are outside the domain too
+            lost += float(fly.sum() - fly_field.sum())
+        return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=self.aggregate(vis),
                            lost=lost, steps=steps)
 
     def sortie_state(self, params, n_robots, *, t=None):
@@ -216,12 +246,13 @@ class MacroModel:
         """:meth:`sortie_visits` for each parameter set, (B, M), bit-identical to the single
         calls. With the numba Euler backend the sets run as compiled single-set calls on
         ``threads`` threads (any batch size costs at most its single calls; the result
-        does not depend on the thread count)."""
+        does not depend on the thread count); ``scheme="accurate"`` runs the sets one by one."""
         params_list = [self._params(p) for p in params_list]
         B = len(params_list)
         if B == 0:
             return np.zeros((0, self.layout.num_cells))
-        if self.integrator != "euler" or self.backend != "numba":
+        if self.integrator != "euler" or self.backend != "numba" or self.scheme == "accurate":
+            # "accurate": its grid (~6000 cells) makes the 16-set chunks memory bound, slower than singles
             return np.stack([self.sortie_visits(p, n_robots) for p in params_list])
         nsubs = [self.substeps(p) for p in params_list]
         out = np.empty((B, self.layout.num_cells))
@@ -242,6 +273,6 @@ class MacroModel:
                                     threads=self.threads)                  # (M_int, B)
         kh = np.stack([st.k_hov for st in sts], axis=-1)
         vis = (dt * kh * acc).T
-        if self.refine == 1:
+        if self.refine == 1 and self.grid.uniform:
             return vis
         return np.stack([self.aggregate(v) for v in vis])

@@ -12,6 +12,15 @@ per sortie) with the Table II sortie-1 parameters:
 Each figure is the minimum wall time over ``repeats`` runs (after one warm-up run,
 so numba compilation is excluded). ``speedup`` is baseline time / time.
 Run ``python -m hive_supervisor.bench_macro`` for a table.
+
+The planning-scale cases (``pollinate bench --scale``), each with the old path measured
+beside the new one in the same process: :func:`bench_batches` (batch sizes: the batch
+path vs the old one padded to 16 vs single calls, bit-identity checked),
+:func:`bench_fields` (one sortie and one adjoint gradient, stored vs checkpointed, on the
+``uniform``, ``field-16x`` and ``field-100x`` fields) and :func:`bench_planning`
+(closed-loop planning per sortie: today vs ``reuse_library`` vs ``reuse_library`` +
+``plan_time_limit``; the macro model stands in for the uploads, so its f1/f2 are the
+planner's own prediction, not the micro swarm's).
 """
 
 from __future__ import annotations

@@ -12,7 +12,9 @@ log-log). The paper's Table I times grow like N^2.0; ours should grow like N^1.
 Run: ``python -m swarm_sim.bench_micro [--repeats R] [--sizes 1000,7000] [--backends numpy,numba]``
 (or ``pollinate bench``, through :func:`bench_micro`).
 The machine matters: the times are single-core (neither backend uses threads), and on a
-shared machine the CPU time is the steadier figure.
+shared machine the CPU time is the steadier figure. :func:`bench_blocks` (``pollinate
+bench --scale``) times one sortie of N = 10^6 robots unblocked (one core) beside
+``MicroModel(blocks=B)`` on one thread and on every core.
 """
 
 from __future__ import annotations

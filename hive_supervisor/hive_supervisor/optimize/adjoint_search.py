@@ -256,14 +256,14 @@ class AdjointSearch:
     # ---- driver ----------------------------------------------------------------------
     @staticmethod
     def _compute_library(params, evaluator, progress, start, best, first):
-        """Maps of ``params`` in batches of 64 (16 under a time limit); stops at the time limit
-        (after one batch when ``first``, so that a plan always has a library). Returns
-        (params done, maps)."""
+        """Maps of ``params`` in batches of 64 (16 under a time limit); stops at the evaluator's
+        ``library_deadline`` (the library's share of the time limit; after one batch when
+        ``first``, so that a plan always has a library). Returns (params done, maps)."""
         maps = []
         chunk = 64 if evaluator.deadline is None else 16
         done = 0
         for k in range(0, len(params), chunk):
-            if (k > 0 or not first) and evaluator.past_deadline():
+            if (k > 0 or not first) and evaluator.past_deadline(evaluator.library_deadline):
                 break
             maps.append(evaluator.visits(params[k:k + chunk]))
             done = min(k + chunk, len(params))

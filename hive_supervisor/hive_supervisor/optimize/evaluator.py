@@ -50,10 +50,14 @@ class Evaluator:
         self.deadline = None
         """``time.perf_counter()`` value after which :meth:`spent` reports the budget spent
         (a planning time limit; ``None``: evaluations only)."""
+        self.library_deadline = None
+        """When the quasi-random library stops growing under a time limit (the library's
+        share of it; ``None``: :attr:`deadline`)."""
 
-    def past_deadline(self) -> bool:
-        """True once the planning time limit (:attr:`deadline`) has passed."""
-        return self.deadline is not None and time.perf_counter() >= self.deadline
+    def past_deadline(self, deadline=None) -> bool:
+        """True once the planning time limit (:attr:`deadline`, or ``deadline`` if given) has passed."""
+        d = self.deadline if deadline is None else deadline
+        return d is not None and time.perf_counter() >= d
 
     def spent(self, cost, budget_end) -> bool:
         """Whether ``cost`` more evaluations would pass ``budget_end``, or the time limit has

@@ -94,9 +94,10 @@ class Planner:
         plan's parameters are evaluated and prepended. Changes the parameters (another library
         stream), hence an option.
     plan_time_limit : seconds (default None: evaluations only). A plan stops when it is
-        reached and returns the best plan found so far (the quasi-random library is cut
-        after its first batch of 16 at the limit; with ``reuse_library`` the next plans
-        complete it); the result then depends on the machine's speed.
+        reached and returns the best plan found so far; the quasi-random library gets the
+        optimiser's ``library_fraction`` of the time (at least one batch of 16; with
+        ``reuse_library`` the next plans complete it, again within that share). The result
+        then depends on the machine's speed.
     library_cache_size : libraries kept (least recently used dropped; default 4), each
         about ``library size x M x 8`` bytes, plus their warm-start entries (at most
         ``warm_entries``, default 256, per library).
@@ -181,6 +182,8 @@ class Planner:
         evaluator = Evaluator(model, self.robots, shared_k_hov=self.space.shared_k_hov)
         if self.plan_time_limit is not None:
             evaluator.deadline = t0 + self.plan_time_limit
+            frac = getattr(self.optimizer, "library_fraction", 1.0)
+            evaluator.library_deadline = t0 + frac * self.plan_time_limit
         objective = Objective(self.layout, self.metric, self.accounting, n_sorties, initial_visits,
                               target_scale=1.0 + self.target_margin)
         kwargs = {}

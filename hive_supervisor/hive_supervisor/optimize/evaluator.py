@@ -48,6 +48,7 @@ class Evaluator:
         self._adjoint = None
         self.shared_k_hov = shared_k_hov
         self.deadline = None
+        self._t0 = time.perf_counter()
         """``time.perf_counter()`` value after which :meth:`spent` reports the budget spent
         (a planning time limit; ``None``: evaluations only)."""
         self.library_deadline = None
@@ -60,9 +61,16 @@ class Evaluator:
         return d is not None and time.perf_counter() >= d
 
     def spent(self, cost, budget_end) -> bool:
-        """Whether ``cost`` more evaluations would pass ``budget_end``, or the time limit has
-        passed (the optimisers then stop and return their best so far)."""
-        return self.count + cost > budget_end or self.past_deadline()
+        """Whether ``cost`` more evaluations would pass ``budget_end``, or would end after the
+        time limit at the mean time per evaluation so far (the optimisers then stop and
+        return their best so far)."""
+        if self.count + cost > budget_end:
+            return True
+        if self.deadline is None:
+            return False
+        now = time.perf_counter()
+        per_eval = (now - self._t0) / self.count if self.count else 0.0
+        return now + cost * per_eval >= self.deadline
 
     @staticmethod
     def _key(p: SortieParams):

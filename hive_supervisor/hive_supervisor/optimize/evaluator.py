@@ -49,6 +49,8 @@ class Evaluator:
         self.shared_k_hov = shared_k_hov
         self.deadline = None
         self._t0 = time.perf_counter()
+        self.time_limited = False
+        """Set once the time limit stopped something (the library or the search)."""
         """``time.perf_counter()`` value after which :meth:`spent` reports the budget spent
         (a planning time limit; ``None``: evaluations only)."""
         self.library_deadline = None
@@ -58,7 +60,10 @@ class Evaluator:
     def past_deadline(self, deadline=None) -> bool:
         """True once the planning time limit (:attr:`deadline`, or ``deadline`` if given) has passed."""
         d = self.deadline if deadline is None else deadline
-        return d is not None and time.perf_counter() >= d
+        if d is not None and time.perf_counter() >= d:
+            self.time_limited = True
+            return True
+        return False
 
     def spent(self, cost, budget_end) -> bool:
         """Whether ``cost`` more evaluations would pass ``budget_end``, or would end after the
@@ -70,7 +75,10 @@ class Evaluator:
             return False
         now = time.perf_counter()
         per_eval = (now - self._t0) / self.count if self.count else 0.0
-        return now + cost * per_eval >= self.deadline
+        if now + cost * per_eval >= self.deadline:
+            self.time_limited = True
+            return True
+        return False
 
     @staticmethod
     def _key(p: SortieParams):

@@ -217,7 +217,7 @@ class Planner:
         if reuse:
             info.update(library_reused=entry is not None, libraries_cached=len(self._libraries))
         if self.plan_time_limit is not None:
-            info.update(plan_time_limit=self.plan_time_limit, time_limited=evaluator.past_deadline())
+            info.update(plan_time_limit=self.plan_time_limit, time_limited=bool(evaluator.time_limited))
         info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=budget,
                     wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
                     n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],

@@ -48,17 +48,37 @@ class Evaluator:
         self._adjoint = None
         self.shared_k_hov = shared_k_hov
         self.deadline = None
+        self._t0 = time.perf_counter()
+        self.time_limited = False
+        """Set once the time limit stopped something (the library or the search)."""
         """``time.perf_counter()`` value after which :meth:`spent` reports the budget spent
         (a planning time limit; ``None``: evaluations only)."""
+        self.library_deadline = None
+        """When the quasi-random library stops growing under a time limit (the library's
+        share of it; ``None``: :attr:`deadline`)."""
 
-    def past_deadline(self) -> bool:
-        """True once the planning time limit (:attr:`deadline`) has passed."""
-        return self.deadline is not None and time.perf_counter() >= self.deadline
+    def past_deadline(self, deadline=None) -> bool:
+        """True once the planning time limit (:attr:`deadline`, or ``deadline`` if given) has passed."""
+        d = self.deadline if deadline is None else deadline
+        if d is not None and time.perf_counter() >= d:
+            self.time_limited = True
+            return True
+        return False
 
     def spent(self, cost, budget_end) -> bool:
-        """Whether ``cost`` more evaluations would pass ``budget_end``, or the time limit has
-        passed (the optimisers then stop and return their best so far)."""
-        return self.count + cost > budget_end or self.past_deadline()
+        """Whether ``cost`` more evaluations would pass ``budget_end``, or would end after the
+        time limit at the mean time per evaluation so far (the optimisers then stop and
+        return their best so far)."""
+        if self.count + cost > budget_end:
+            return True
+        if self.deadline is None:
+            return False
+        now = time.perf_counter()
+        per_eval = (now - self._t0) / self.count if self.count else 0.0
+        if now + cost * per_eval >= self.deadline:
+            self.time_limited = True
+            return True
+        return False
 
     @staticmethod
     def _key(p: SortieParams):

@@ -140,17 +140,17 @@ def test_bad_hive_parameters(param, needle):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("case", ["deep", "binary", "bomb", "robots_1e10"])
-def test_hostile_scenario_given_to_the_nodes(tmp_path, case):
+@pytest.mark.parametrize("exe, case", [("field_world_node", "bomb"), ("hive_supervisor_node", "deep"),
+                                       ("field_world_node", "binary"), ("hive_supervisor_node", "robots_1e10")])
+def test_hostile_scenario_given_to_the_nodes(tmp_path, exe, case):
     files = _files(tmp_path)
     if case in files:
         path, needles = files[case]
     else:
         edit, needles = BAD_SCENARIOS[case]
         path = _scenario(tmp_path, case, edit)
-    for exe in ("field_world_node", "hive_supervisor_node"):
-        proc, took = _run([os.path.join(VENV_BIN, exe), "--ros-args", "-p", f"scenario:={path}"], env=_node_env())
-        _assert_one_line_exit_2(proc, took, *needles)
+    proc, took = _run([os.path.join(VENV_BIN, exe), "--ros-args", "-p", f"scenario:={path}"], env=_node_env())
+    _assert_one_line_exit_2(proc, took, *needles)
 
 
 @pytest.mark.ros

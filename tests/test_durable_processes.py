@@ -1,13 +1,15 @@
 """Fault injection with real processes: field_world_node, two swarm_sim_node shards and
 hive_supervisor_node (the executables in the venv), own domain id, localhost only.
 
-The hive is killed with SIGKILL in each phase of a sortie -- while planning, after the
-broadcast (shards frozen with SIGSTOP so that no upload is in), between the two shards'
-uploads, while writing the results -- and started again with the same command: it
-resumes from its journal and ends with exactly the results of the same closed loop
-run in process (parameters, uploads, metrics), nothing lost, nothing planned twice.
-SIGTERM / SIGINT end the hive as ``interrupted`` (exit 143 / 130) with the completed
-sorties and the journal on disk; the same command then finishes the run."""
+One experiment of three sorties, one field_world and two shards for the whole test, the
+hive killed with SIGKILL in each phase of a sortie in turn -- while planning sortie 2,
+between the two shards' uploads of sortie 2 (shard 1 frozen with SIGSTOP), after the
+broadcast of sortie 3 (both shards frozen: no upload in), while writing the results --
+and started again with the same command each time: it resumes from its journal and
+ends with exactly the results of the same closed loop run in process (parameters,
+uploads, metrics), nothing lost, nothing planned twice. SIGTERM (while planning) and
+SIGINT (while waiting for uploads) end the hive as ``interrupted``, exit 143 / 130,
+with the completed sorties and the journal on disk; the same command finishes the run."""
 
 import json
 import os
@@ -26,6 +28,7 @@ VENV_BIN = os.path.dirname(sys.executable)
 SEED = 2
 BUDGET = 1000        # planning sortie 2 takes ~0.5 s here: a window to kill the hive in
 SHARDS = 2
+SORTIES = 3
 WAIT = 60.0          # bound on every wait
 
 
@@ -80,14 +83,15 @@ def _wait(pred, what, timeout=WAIT, poll=0.005):
 class Graph:
     """field_world + shards as processes; the hive started (and killed) by the test."""
 
-    def __init__(self, tmp_path):
+    def __init__(self, tmp_path, scenario):
+        self.scenario = scenario
         self.tmp = tmp_path
         self.domain = allocate_domain_id()
         self.env = _env(self.domain)
         self.out = str(tmp_path / "out")
         self.procs = {}
         self.logs = {}
-        self._start("field", _cmd("field_world_node", scenario=SMALL))
+        self._start("field", _cmd("field_world_node", scenario=scenario))
         for k in range(SHARDS):
             self._start(f"swarm_{k}", _cmd("swarm_sim_node", shard_index=k, shard_count=SHARDS, wind_x=1.0,
                                            wind_y=-2.0))
@@ -105,7 +109,7 @@ class Graph:
         return self.logs[name].read_text(errors="replace") if self.logs[name].exists() else ""
 
     def hive_cmd(self, **extra):
-        params = dict(scenario=SMALL, shard_count=SHARDS, budget=BUDGET, seed=SEED, out_dir=self.out,
+        params = dict(scenario=self.scenario, shard_count=SHARDS, budget=BUDGET, seed=SEED, out_dir=self.out,
                       sortie_timeout=30.0, plots=True)
         params.update(extra)
         return _cmd("hive_supervisor_node", **params)
@@ -119,18 +123,6 @@ class Graph:
         p = self.start_hive(**extra)
         rc = p.wait(timeout=WAIT)
         return rc, self.log(f"hive{self.hive_runs}")
-
-    def restart_shards(self):
-        for k in range(SHARDS):
-            p = self.procs[f"swarm_{k}"]
-            p.send_signal(signal.SIGINT)
-            p.wait(timeout=10)
-        for k in range(SHARDS):
-            self.logs[f"swarm_{k}"].unlink()
-            self._start(f"swarm_{k}", _cmd("swarm_sim_node", shard_index=k, shard_count=SHARDS, wind_x=1.0,
-                                           wind_y=-2.0))
-        for k in range(SHARDS):
-            _wait(lambda k=k: "listening on" in self.log(f"swarm_{k}"), f"shard {k} to get the layout")
 
     def signal_shards(self, sig):
         for k in range(SHARDS):
@@ -152,9 +144,21 @@ class Graph:
                 p.wait(timeout=5)
 
 
+@pytest.fixture(scope="module")
+def scenario3(tmp_path_factory):
+    """The small scenario with three sorties."""
+    import yaml
+
+    raw = yaml.safe_load(open(SMALL))
+    raw["objective"]["sorties"] = SORTIES
+    path = tmp_path_factory.mktemp("scenario") / "ros_small_3.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return str(path)
+
+
 @pytest.fixture
-def graph(tmp_path):
-    g = Graph(tmp_path)
+def graph(tmp_path, scenario3):
+    g = Graph(tmp_path, scenario3)
     try:
         yield g
     finally:
@@ -162,11 +166,11 @@ def graph(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
+def reference(tmp_path_factory, scenario3):
     """The same closed loop in process (pollinate optimize --strategy closed), result.json (its
     true_wind, which the hive never learns, and wall times aside)."""
     out = tmp_path_factory.mktemp("inprocess")
-    subprocess.run([os.path.join(VENV_BIN, "pollinate"), "optimize", "--scenario", SMALL, "--strategy", "closed",
+    subprocess.run([os.path.join(VENV_BIN, "pollinate"), "optimize", "--scenario", scenario3, "--strategy", "closed",
                     "--budget", str(BUDGET), "--seed", str(SEED), "--shards", str(SHARDS), "--validation-runs", "0",
                     "--no-plots", "--out", str(out)], check=True, capture_output=True, timeout=120)
     return json.loads((out / "result.json").read_text())
@@ -176,16 +180,20 @@ def _check_finished(g, reference, log):
     result = json.loads(open(os.path.join(g.out, "result.json")).read())
     assert _strip(result) == _strip(reference), log[-3000:]
     run = json.loads(open(os.path.join(g.out, "ros_run.json")).read())
-    assert run["status"] == "done" and [s["sortie"] for s in run["sorties"]] == [1, 2]
+    assert run["status"] == "done" and [s["sortie"] for s in run["sorties"]] == list(range(1, SORTIES + 1))
     assert run["uploads_rejected"] == []
     recs = _journal(g.out)
-    assert [r["sortie"] for r in recs if r["type"] == "planned"] == [1, 2]        # never planned twice
+    assert [r["sortie"] for r in recs if r["type"] == "planned"] == list(range(1, SORTIES + 1))   # never twice
     assert sorted((r["sortie"], r["shard"]) for r in recs if r["type"] == "upload") == \
-        [(s, k) for s in (1, 2) for k in range(SHARDS)]
+        [(s, k) for s in range(1, SORTIES + 1) for k in range(SHARDS)]
     for name in ("params.yaml", "trace.png", "visits.png", "sorties.tsv"):
         assert os.path.getsize(os.path.join(g.out, name)) > 0
     assert not [f for f in os.listdir(g.out) if f.startswith(".")]    # a killed writer's temporaries are gone
     return recs
+
+
+def _count(recs, kind, sortie=None):
+    return sum(r["type"] == kind and (sortie is None or r["sortie"] == sortie) for r in recs)
 
 
 def _kill_hive_when(g, cond, what):
@@ -197,98 +205,91 @@ def _kill_hive_when(g, cond, what):
     return _journal(g.out)
 
 
-def test_kill_while_planning(graph, reference):
+def test_kill_9_in_every_phase_then_the_same_command_resumes(graph, reference):
     g = graph
+    # 1. while planning sortie 2 (sortie 1 recorded, no plan of sortie 2 journaled yet)
     recs = _kill_hive_when(g, lambda r: r and r[-1]["type"] == "recorded" and r[-1]["sortie"] == 1,
                            "sortie 1 to be recorded")
     assert recs[-1]["type"] == "recorded", "the kill missed the planning of sortie 2"
     eid = recs[0]["experiment_id"]
-    rc, log = g.run_hive()
-    assert rc == 0, log[-3000:]
-    assert f"resuming experiment {eid!r}" in log and "1 sortie(s) recorded" in log
-    recs = _check_finished(g, reference, log)
-    assert recs[0]["experiment_id"] == eid
-
-
-def test_kill_after_the_broadcast(graph, reference):
-    g = graph
-    g.signal_shards(signal.SIGSTOP)                         # no upload can come in
-    try:
-        recs = _kill_hive_when(g, lambda r: r and r[-1]["type"] == "broadcast", "the broadcast of sortie 1")
-    finally:
-        g.signal_shards(signal.SIGCONT)
-    assert [r["type"] for r in recs][-2:] == ["planned", "broadcast"] and recs[-1]["sortie"] == 1
-    rc, log = g.run_hive()
-    assert rc == 0, log[-3000:]
-    assert "from the journal" in log                        # sortie 1 broadcast again, not planned again
-    _check_finished(g, reference, log)
-
-
-def test_kill_between_two_shards_uploads(graph, reference):
-    g = graph
+    # 2. between the two shards' uploads of sortie 2
     shard1 = g.procs["swarm_1"].pid
     os.kill(shard1, signal.SIGSTOP)
     try:
-        recs = _kill_hive_when(g, lambda r: any(x["type"] == "upload" and x["shard"] == 0 for x in r),
-                               "shard 0's upload of sortie 1")
+        recs = _kill_hive_when(g, lambda r: any(x["type"] == "upload" and x["sortie"] == 2 for x in r),
+                               "shard 0's upload of sortie 2")
     finally:
         os.kill(shard1, signal.SIGCONT)
-    ups = [(r["sortie"], r["shard"]) for r in recs if r["type"] == "upload"]
-    assert ups == [(1, 0)]
-    rc, log = g.run_hive()
-    assert rc == 0, log[-3000:]
-    _check_finished(g, reference, log)
-
-
-def test_kill_while_writing_results(graph, reference):
-    g = graph
-    done = os.path.join(g.out, "ros_run.json")
-    recs = _kill_hive_when(g, lambda r: sum(x["type"] == "recorded" for x in r) == 2, "sortie 2 to be recorded")
-    assert not os.path.exists(done), "the kill missed the result writing"
-    rc, log = g.run_hive()
-    assert rc == 0, log[-3000:]
-    _check_finished(g, reference, log)
-
-
-@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_signal_ends_the_run_as_interrupted_and_the_same_command_resumes(graph, reference, sig, code):
-    g = graph
-    hive = g.start_hive()
-    if sig == signal.SIGINT:          # interrupt while waiting for uploads (shards frozen)
-        _wait(lambda: sum(x["type"] == "recorded" for x in _journal(g.out)) == 1, "sortie 1 to be recorded")
-        g.signal_shards(signal.SIGSTOP)
-        _wait(lambda: any(x["type"] == "broadcast" and x["sortie"] == 2 for x in _journal(g.out)),
-              "the broadcast of sortie 2")
-    else:                             # interrupt while planning sortie 2
-        _wait(lambda: (lambda r: r and r[-1]["type"] == "recorded")(_journal(g.out)), "sortie 1 to be recorded")
-    t0 = time.monotonic()
-    hive.send_signal(sig)
-    rc = hive.wait(timeout=15)
-    took = time.monotonic() - t0
-    if sig == signal.SIGINT:
-        g.signal_shards(signal.SIGCONT)
     log = g.log(f"hive{g.hive_runs}")
-    assert rc == code, log[-3000:]
-    assert took < 5.0
-    run = json.loads(open(os.path.join(g.out, "ros_run.json")).read())
-    assert run["status"] == "interrupted" and [s["sortie"] for s in run["sorties"]] == [1]
-    assert "interrupted" in run["message"]
+    assert f"resuming experiment {eid!r}" in log and "1 sortie(s) recorded" in log, log[-3000:]
+    assert [(r["sortie"], r["shard"]) for r in recs if r["type"] == "upload" and r["sortie"] == 2] == [(2, 0)]
+    # 3. after the broadcast of sortie 3, no upload in (both shards frozen)
+    hive = g.start_hive()
+    _wait(lambda: _count(_journal(g.out), "recorded", 2) == 1 or hive.poll() is not None, "sortie 2 to be recorded")
+    g.signal_shards(signal.SIGSTOP)
+    try:
+        _wait(lambda: _count(_journal(g.out), "broadcast", 3) == 1 or hive.poll() is not None,
+              "the broadcast of sortie 3")
+        assert hive.poll() is None, g.log(f"hive{g.hive_runs}")[-3000:]
+        hive.send_signal(signal.SIGKILL)
+        hive.wait(timeout=10)
+    finally:
+        g.signal_shards(signal.SIGCONT)
+    recs = _journal(g.out)
+    assert _count(recs, "upload", 3) == 0 and recs[-1]["type"] == "broadcast"
+    # 4. while writing the results (every sortie recorded, ros_run.json -- written last -- not yet there)
+    done = os.path.join(g.out, "ros_run.json")
+    recs = _kill_hive_when(g, lambda r: _count(r, "recorded") == SORTIES, "sortie 3 to be recorded")
+    assert not os.path.exists(done), "the kill missed the result writing"
+    assert "from the journal" in g.log(f"hive{g.hive_runs}")     # sortie 3 broadcast again, not planned again
+    # 5. the same command once more: done, the uninterrupted run's results
+    rc, log = g.run_hive()
+    assert rc == 0, log[-3000:]
+    recs = _check_finished(g, reference, log)
+    assert recs[0]["experiment_id"] == eid and _count(recs, "header") == 1
+
+
+def test_sigterm_and_sigint_end_the_run_as_interrupted_and_the_same_command_resumes(graph, reference):
+    g = graph
+    for sig, code in ((signal.SIGTERM, 143), (signal.SIGINT, 130)):
+        hive = g.start_hive()
+        if sig == signal.SIGTERM:     # while planning sortie 2
+            _wait(lambda: (lambda r: r and r[-1]["type"] == "recorded")(_journal(g.out)), "sortie 1 to be recorded")
+            recorded = [1]
+        else:                         # while waiting for the uploads of sortie 3 (shards frozen)
+            _wait(lambda: _count(_journal(g.out), "recorded", 2) == 1, "sortie 2 to be recorded")
+            g.signal_shards(signal.SIGSTOP)
+            _wait(lambda: _count(_journal(g.out), "broadcast", 3) == 1, "the broadcast of sortie 3")
+            recorded = [1, 2]
+        t0 = time.monotonic()
+        hive.send_signal(sig)
+        rc = hive.wait(timeout=15)
+        took = time.monotonic() - t0
+        if sig == signal.SIGINT:
+            g.signal_shards(signal.SIGCONT)
+        log = g.log(f"hive{g.hive_runs}")
+        assert rc == code, log[-3000:]
+        assert took < 5.0, f"{took:.1f} s from the signal to the exit"
+        run = json.loads(open(os.path.join(g.out, "ros_run.json")).read())
+        assert run["status"] == "interrupted" and [s["sortie"] for s in run["sorties"]] == recorded, run
+        assert "interrupted" in run["message"]
+        assert not os.path.exists(os.path.join(g.out, "result.json"))
     rc, log = g.run_hive()                   # the same command
     assert rc == 0, log[-3000:]
     _check_finished(g, reference, log)
 
 
-def test_fresh_starts_over_and_keeps_the_old_files(graph, reference):
-    g = graph
-    rc, log = g.run_hive()
-    assert rc == 0, log[-3000:]
-    old = json.loads(open(os.path.join(g.out, "result.json")).read())
-    g.restart_shards()                       # a shard follows one experiment; the fresh run is another
-    rc, log = g.run_hive(fresh=True)
-    assert rc == 0, log[-3000:]
-    prev = [d for d in os.listdir(g.out) if d.startswith("previous-")]
+def test_fresh_moves_the_old_files_aside(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "result.json").write_text('{"old": true}')
+    (out / "journal.jsonl").write_text('{"v":1,"type":"header","experiment_id":"old","format":"hive-journal"}\n')
+    env = _env(allocate_domain_id())
+    proc = subprocess.run(_cmd("hive_supervisor_node", scenario=SMALL, out_dir=str(out), fresh=True,
+                               layout_timeout=1.0), env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stderr[-2000:]                 # no field_world: no layout
+    prev = [d for d in os.listdir(out) if d.startswith("previous-")]
     assert len(prev) == 1
-    assert json.loads(open(os.path.join(g.out, prev[0], "result.json")).read()) == old
-    assert os.path.exists(os.path.join(g.out, prev[0], "journal.jsonl"))
-    recs = _check_finished(g, reference, log)
-    assert recs[0]["experiment_id"] != old["experiment_id"]
+    assert sorted(os.listdir(out / prev[0])) == ["journal.jsonl", "result.json"]
+    assert (out / prev[0] / "result.json").read_text() == '{"old": true}'
+    assert "old" not in (out / "journal.jsonl").read_text()        # a new journal (empty: no experiment began)

@@ -215,10 +215,44 @@ def test_run_times_out_on_the_real_clock(ros_small):
     assert time.monotonic() - t0 < 5.0
 
 
-@pytest.mark.parametrize("bad", [dict(shard_count=0), dict(sortie_timeout=0.0), dict(sortie_timeout=float("nan"))])
+@pytest.mark.parametrize("bad", [dict(shard_count=0), dict(sortie_timeout=0.0), dict(sortie_timeout=float("nan")),
+                                 dict(sortie_timeout=float("inf")), dict(seed=2 ** 64), dict(seed=-1),
+                                 dict(robots=10 ** 10), dict(shard_count=10 ** 6)])
 def test_bad_settings_are_refused(ros_small, bad):
     strategy = build_strategy(ros_small, strategy="closed", budget=20, seed=3)
     kw = dict(transport=FakeTransport(), experiment_id="e", shard_count=1, sortie_timeout=1.0)
     kw.update(bad)
     with pytest.raises(ValueError, match=next(iter(bad))):
         Experiment(ros_small, strategy, **kw)
+
+
+def test_interrupt_while_waiting_ends_as_interrupted_with_the_signal_code(make_engine):
+    from hive_supervisor.experiment import EXIT_SIGTERM
+
+    e = make_engine()
+    assert e.step() and e.phase == WAITING
+    e.offer_upload(upload(e, shard=0))
+    e.interrupt(EXIT_SIGTERM)
+    assert e.step()
+    assert e.finished and e.exit_code == EXIT_SIGTERM and e.outcome == "interrupted"
+    assert "interrupted while waiting for sortie 1" in e.message and e.finished_calls == [e]
+    assert e.run_log(status=e.outcome)["status"] == "interrupted"
+
+
+def test_end_interrupted_from_another_thread_runs_the_writer_once(make_engine):
+    from hive_supervisor.experiment import EXIT_SIGINT
+
+    e = make_engine()
+    e.interrupt(EXIT_SIGINT)
+    e.end_interrupted()                 # the node's main thread while the driver is in the planner
+    e.end_interrupted()
+    assert e.outcome == "interrupted" and e.exit_code == EXIT_SIGINT and e.finished_calls == [e]
+    assert not e.step()                 # the driver, back from the planner, does nothing more
+    assert e.transport.broadcasts == []
+
+
+def test_a_stop_is_a_failure_not_an_interrupt(make_engine):
+    e = make_engine()
+    e.stop()
+    e.step()
+    assert e.outcome == "failed" and e.exit_code == 1

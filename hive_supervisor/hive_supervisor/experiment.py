@@ -68,7 +68,7 @@ from bee_agent.checks import seed_value, swarm_size, timeout_seconds
 from bee_agent.params import SortieParams
 from bee_agent.upload import Upload
 
-from .journal import JournalError
+from .journal import FRESH_HINT, JournalError
 from .results import closed_loop_record, plain, sortie_entry
 from .uploads import DUPLICATE, UploadCollector, UploadRejected
 
@@ -428,7 +428,7 @@ class Experiment:
         if journal.experiment_id != self.experiment_id:
             raise JournalError(f"experiment_id: the journal {journal.path} is of experiment "
                                f"{journal.experiment_id!r}, not {self.experiment_id!r}; resume with that id, or "
-                               f"start with fresh")
+                               f"start over with {FRESH_HINT}")
         journal.check_fingerprint(fp)
         planned = {int(r["sortie"]): r for r in journal.of_type("planned")}
         self._journaled_broadcasts = {int(r["sortie"]) for r in journal.of_type("broadcast")}

@@ -55,6 +55,10 @@ PREVIOUS_PREFIX = "previous-"
 MAX_LINE_BYTES = 64 * 1024 * 1024
 
 
+#: How to start over, as the error messages say it.
+FRESH_HINT = "fresh (pollinate optimize --fresh, hive_supervisor_node -p fresh:=true; old files are moved aside)"
+
+
 class JournalError(ValueError):
     """A journal that cannot be read or does not belong to this experiment (names the file)."""
 
@@ -121,12 +125,12 @@ def read_journal(path: str) -> tuple[list, int]:
         except (UnicodeDecodeError, ValueError) as exc:
             if last:              # a torn final line that happened to end in a newline byte
                 break
-            raise JournalError(f"{path}: line {n}: malformed journal line ({exc}); move the folder aside or "
-                               f"start with fresh") from None
+            raise JournalError(f"{path}: line {n}: malformed journal line ({exc}); start over with "
+                               f"{FRESH_HINT}") from None
         v = rec.get("v", 1)
         if not isinstance(v, int) or v > VERSION:
             raise JournalError(f"{path}: line {n}: journal format version {v!r} is newer than this hive's "
-                               f"({VERSION}); use a newer hive_supervisor or start with fresh")
+                               f"({VERSION}); use a newer hive_supervisor or start over with {FRESH_HINT}")
         records.append(rec)
         good += len(raw) + 1
     return records, good
@@ -231,9 +235,9 @@ class Journal:
         for key in sorted(set(old) | set(fingerprint)):
             a, b = old.get(key), json.loads(json.dumps(fingerprint.get(key), default=_json_default))
             if a != b:
-                raise JournalError(f"out_dir: {os.path.dirname(self.path)} holds the journal of a different experiment "
-                                   f"({key}: journaled {a!r}, now {b!r}); give another out_dir, or fresh to "
-                                   f"start over (the old files are moved aside)")
+                raise JournalError(f"{os.path.dirname(self.path)} holds the journal of a different experiment "
+                                   f"({key}: journaled {a!r}, now {b!r}); give another output folder, or start "
+                                   f"over with {FRESH_HINT}")
 
     def close(self) -> None:
         if self._fh is not None and not self._fh.closed:

@@ -218,7 +218,7 @@ class HiveSupervisorNode(Node):
             journal.close()
             raise ValueError(f"experiment_id: {cfg['out_dir']} holds the journal of experiment "
                              f"{journal.experiment_id!r}, not {cfg['experiment_id']!r}; resume with that id, "
-                             f"another out_dir, or fresh:=true")
+                             f"another out_dir, or fresh:=true (old files are moved aside)")
         if journal.experiment_id:
             self.get_logger().info(f"resuming experiment {journal.experiment_id!r} from {journal.path}")
         return journal

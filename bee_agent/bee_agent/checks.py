@@ -162,3 +162,17 @@ def swarm_size(robots, shards, *, robots_name: str = "robots", shards_name: str 
 def budget_value(value, name: str = "budget", *, error=InvalidValue) -> int:
     """A planning budget: a whole number in ``1 .. MAX_BUDGET`` evaluations."""
     return whole_number(value, name, minimum=1, maximum=MAX_BUDGET, error=error)
+
+
+def check_run_settings(settings: dict, *, error=InvalidValue) -> None:
+    """The hive node's numeric parameters (``seed``, ``robots`` (0 = the scenario's),
+    ``shard_count``, ``sortie_timeout``, ``layout_timeout``, ``budget`` (0 = the default))
+    against the maxima above, as ``pollinate`` checks its options; ``error`` names the
+    parameter."""
+    seed_value(settings["seed"], "seed", error=error)
+    swarm_size(settings["robots"] or 1, settings["shard_count"], robots_name="robots", shards_name="shard_count",
+               error=error)
+    for name in ("sortie_timeout", "layout_timeout"):
+        timeout_seconds(settings[name], name, error=error)
+    if settings["budget"]:
+        budget_value(settings["budget"], "budget", error=error)

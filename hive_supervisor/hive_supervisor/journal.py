@@ -159,6 +159,22 @@ def move_aside(out_dir: str, *, now=None) -> str | None:
     return dest
 
 
+def open_journal(out_dir: str, *, fresh: bool = False, experiment_id: str = "") -> "Journal | None":
+    """The journal of an output folder as the hive node opens it: None without ``out_dir``
+    (``fresh`` is then an error); ``experiment_id`` given must match the journal's."""
+    if not out_dir:
+        if fresh:
+            raise JournalError("fresh: needs an out_dir (there is nothing to start over)")
+        return None
+    journal = Journal.open(out_dir, fresh=fresh)
+    if experiment_id and journal.experiment_id not in (None, experiment_id):
+        journal.close()
+        raise JournalError(f"experiment_id: {out_dir} holds the journal of experiment {journal.experiment_id!r}, "
+                           f"not {experiment_id!r}; resume with that id, another folder, or start over with "
+                           f"{FRESH_HINT}")
+    return journal
+
+
 class Journal:
     """An append-only journal file (see the module docstring).
 

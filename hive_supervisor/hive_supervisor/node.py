@@ -30,13 +30,14 @@ import uuid
 import numpy as np
 from rclpy.node import Node
 
+from bee_agent.checks import check_run_settings
 from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, SIGNAL_EXIT_CODES, LayoutClient, declare_parameters,
                                      run_node)
 from field_world.scenario import load_scenario
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .experiment import Experiment, Status
-from .journal import Journal
+from .journal import open_journal
 from .planning import strategy_from_settings
 from .results import write_experiment_files
 from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
@@ -70,7 +71,7 @@ class HiveSupervisorNode(Node):
         from bee_interfaces.msg import HiveStatus, SortieBroadcast, VisitUpload
 
         self.config = cfg = declare_parameters(self, DEFAULTS)
-        self._check_limits(cfg)
+        check_run_settings(cfg)           # documented maxima: ValueError naming the parameter (exit 2)
         scenario = load_scenario(cfg["scenario"])
         over = {k: cfg[k] for k in ("robots", "sortie_duration", "sorties") if cfg[k]}
         self.scenario = scenario.with_overrides(**over) if over else scenario
@@ -193,33 +194,11 @@ class HiveSupervisorNode(Node):
             self.engine.stop()
 
     # ------------------------------------------------------------ journal, resume, interrupt
-    @staticmethod
-    def _check_limits(cfg):
-        """The documented maxima (:mod:`bee_agent.checks`), as ``pollinate`` checks its options:
-        ``ValueError`` naming the parameter (exit 2) before anything is allocated or sent."""
-        from bee_agent.checks import budget_value, seed_value, swarm_size, timeout_seconds
-
-        seed_value(cfg["seed"], "seed")
-        swarm_size(cfg["robots"] or 1, cfg["shard_count"], robots_name="robots", shards_name="shard_count")
-        for name in ("sortie_timeout", "layout_timeout"):
-            timeout_seconds(cfg[name], name)
-        if cfg["budget"]:
-            budget_value(cfg["budget"], "budget")
-
     def _open_journal(self, cfg):
         """The journal in ``out_dir`` (None without one); ``fresh`` moves old files aside first."""
         fresh = declare_parameters(self, RESUME_DEFAULTS)["fresh"]
-        if not cfg["out_dir"]:
-            if fresh:
-                raise ValueError("fresh: needs an out_dir (there is nothing to start over)")
-            return None
-        journal = Journal.open(cfg["out_dir"], fresh=fresh)
-        if cfg["experiment_id"] and journal.experiment_id not in (None, cfg["experiment_id"]):
-            journal.close()
-            raise ValueError(f"experiment_id: {cfg['out_dir']} holds the journal of experiment "
-                             f"{journal.experiment_id!r}, not {cfg['experiment_id']!r}; resume with that id, "
-                             f"another out_dir, or fresh:=true (old files are moved aside)")
-        if journal.experiment_id:
+        journal = open_journal(cfg["out_dir"], fresh=fresh, experiment_id=cfg["experiment_id"])
+        if journal is not None and journal.experiment_id:
             self.get_logger().info(f"resuming experiment {journal.experiment_id!r} from {journal.path}")
         return journal
 

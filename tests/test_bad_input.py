@@ -57,12 +57,27 @@ BAD_SCENARIOS = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(BAD_SCENARIOS))
-def test_absurd_scenario_numbers(tmp_path, case):
-    edit, needles = BAD_SCENARIOS[case]
-    path = _scenario(tmp_path, case, edit)
-    proc, took = _run([os.path.join(VENV_BIN, "pollinate"), "layout", "--scenario", path])
-    _assert_one_line_exit_2(proc, took, f"{case}.yaml", *needles)
+def _in_process(capsys, args):
+    """The same ``pollinate`` main, in this process (for the cases beyond one subprocess each)."""
+    from pollinate.cli import main
+
+    t0 = time.monotonic()
+    code = main(args)
+    took = time.monotonic() - t0
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(args, code, out.out, out.err), took
+
+
+def test_absurd_scenario_numbers(tmp_path, capsys):
+    for case in sorted(BAD_SCENARIOS):
+        edit, needles = BAD_SCENARIOS[case]
+        path = _scenario(tmp_path, case, edit)
+        args = ["layout", "--scenario", path]
+        if case == "robots_1e10":          # one of them through the installed executable
+            proc, took = _run([os.path.join(VENV_BIN, "pollinate"), *args])
+        else:
+            proc, took = _in_process(capsys, args)
+        _assert_one_line_exit_2(proc, took, f"{case}.yaml", *needles)
 
 
 def _bomb_file(tmp_path):
@@ -90,11 +105,11 @@ def _files(tmp_path):
 
 
 @pytest.mark.parametrize("case", ["deep", "binary", "bomb"])
-def test_hostile_yaml_files_as_scenario_and_params(tmp_path, case):
+def test_hostile_yaml_files_as_scenario_and_params(tmp_path, capsys, case):
     path, needles = _files(tmp_path)[case]
     proc, took = _run([os.path.join(VENV_BIN, "pollinate"), "layout", "--scenario", path])
     _assert_one_line_exit_2(proc, took, *needles)
-    proc, took = _run([os.path.join(VENV_BIN, "pollinate"), "evaluate", "--scenario", SMALL, "--params", path])
+    proc, took = _in_process(capsys, ["evaluate", "--scenario", SMALL, "--params", path])
     _assert_one_line_exit_2(proc, took, *needles)
 
 
@@ -109,10 +124,13 @@ def test_hostile_yaml_files_as_scenario_and_params(tmp_path, case):
     (["layout", "--scenario", SMALL, "--json", "{tmp}"], "--json"),
     (["optimize", "--scenario", SMALL, "--out", "{tmp}/file"], "--out"),
 ])
-def test_bad_cli_options(tmp_path, args, needle):
+def test_bad_cli_options(tmp_path, capsys, args, needle):
     (tmp_path / "file").write_text("x")
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
-    proc, took = _run([os.path.join(VENV_BIN, "pollinate"), *args])
+    if needle == "--seed" and args[-1] != "-1":       # 2**64 through the installed executable
+        proc, took = _run([os.path.join(VENV_BIN, "pollinate"), *args])
+    else:
+        proc, took = _in_process(capsys, args)
     _assert_one_line_exit_2(proc, took, needle)
 
 
@@ -125,13 +143,9 @@ def _node_env():
 @pytest.mark.ros
 @pytest.mark.parametrize("param, needle", [
     ("seed:=18446744073709551616", "seed"),             # 2**64: does not fit the uint64 seed
-    ("seed:=-1", "seed"),
     ("sortie_timeout:=nan", "sortie_timeout"),
-    ("sortie_timeout:=.inf", "sortie_timeout"),
-    ("layout_timeout:=-1.0", "layout_timeout"),
     ("robots:=10000000000", "robots"),
     ("budget:=1000000000000", "budget"),
-    ("shard_count:=100000", "shard_count"),
 ])
 def test_bad_hive_parameters(param, needle):
     proc, took = _run([os.path.join(VENV_BIN, "hive_supervisor_node"), "--ros-args", "-p", param], env=_node_env())
@@ -139,9 +153,26 @@ def test_bad_hive_parameters(param, needle):
     assert line.startswith("hive_supervisor_node: ")
 
 
+@pytest.mark.parametrize("change, needle", [
+    (dict(seed=-1), "seed: must be >= 0"), (dict(seed=2 ** 64), "seed: must be <="),
+    (dict(sortie_timeout=float("inf")), "sortie_timeout: must be finite"),
+    (dict(layout_timeout=-1.0), "layout_timeout: must be > 0"), (dict(layout_timeout=1e9), "layout_timeout"),
+    (dict(shard_count=100000), "shard_count: must be <="), (dict(shard_count=0), "shard_count: must be >= 1"),
+    (dict(robots=5_000_000, shard_count=2), "per shard"), (dict(budget=-3), "budget: must be >= 1"),
+])
+def test_hive_parameter_limits(change, needle):
+    """The rest of the hive's numeric parameters, through the function the node calls."""
+    from bee_agent.checks import check_run_settings
+    from hive_supervisor.node import DEFAULTS
+
+    cfg = dict(DEFAULTS, **change)
+    check_run_settings(DEFAULTS)
+    with pytest.raises(ValueError, match=needle):
+        check_run_settings(cfg)
+
+
 @pytest.mark.ros
-@pytest.mark.parametrize("exe, case", [("field_world_node", "bomb"), ("hive_supervisor_node", "deep"),
-                                       ("field_world_node", "binary"), ("hive_supervisor_node", "robots_1e10")])
+@pytest.mark.parametrize("exe, case", [("field_world_node", "bomb"), ("hive_supervisor_node", "robots_1e10")])
 def test_hostile_scenario_given_to_the_nodes(tmp_path, exe, case):
     files = _files(tmp_path)
     if case in files:

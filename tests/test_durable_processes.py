@@ -1,15 +1,15 @@
 """Fault injection with real processes: field_world_node, two swarm_sim_node shards and
 hive_supervisor_node (the executables in the venv), own domain id, localhost only.
 
-One experiment of three sorties, one field_world and two shards for the whole test, the
-hive killed with SIGKILL in each phase of a sortie in turn -- while planning sortie 2,
-between the two shards' uploads of sortie 2 (shard 1 frozen with SIGSTOP), after the
-broadcast of sortie 3 (both shards frozen: no upload in), while writing the results --
-and started again with the same command each time: it resumes from its journal and
-ends with exactly the results of the same closed loop run in process (parameters,
-uploads, metrics), nothing lost, nothing planned twice. SIGTERM (while planning) and
-SIGINT (while waiting for uploads) end the hive as ``interrupted``, exit 143 / 130,
-with the completed sorties and the journal on disk; the same command finishes the run."""
+One experiment of three sorties, one field_world and two shards for the whole test; the
+hive is stopped in each phase of a sortie in turn and started again with the same command
+each time: kill -9 while planning sortie 2; SIGTERM while planning it again; kill -9
+between the two shards' uploads of sortie 2 (shard 1 frozen with SIGSTOP); kill -9 after
+the broadcast of sortie 3 (both shards frozen: no upload in); SIGINT while waiting for
+sortie 3's uploads; kill -9 while writing the results. Each signal ends the hive as
+``interrupted`` (exit 143 / 130) with the completed sorties and the journal on disk. The
+last start ends with exactly the results of the same closed loop run in process
+(parameters, uploads, metrics): nothing lost, nothing planned twice."""
 
 import json
 import os
@@ -205,14 +205,37 @@ def _kill_hive_when(g, cond, what):
     return _journal(g.out)
 
 
-def test_kill_9_in_every_phase_then_the_same_command_resumes(graph, reference):
+def _interrupt(g, hive, sig, code, recorded):
+    """Send ``sig`` to the running hive: exit ``code`` within seconds, ``interrupted`` run log."""
+    t0 = time.monotonic()
+    hive.send_signal(sig)
+    rc = hive.wait(timeout=15)
+    took = time.monotonic() - t0
+    log = g.log(f"hive{g.hive_runs}")
+    assert rc == code, log[-3000:]
+    assert took < 5.0, f"{took:.1f} s from the signal to the exit"
+    run = json.loads(open(os.path.join(g.out, "ros_run.json")).read())
+    assert run["status"] == "interrupted" and [s["sortie"] for s in run["sorties"]] == recorded, run
+    assert "interrupted" in run["message"]
+    assert not os.path.exists(os.path.join(g.out, "result.json"))
+    os.unlink(os.path.join(g.out, "ros_run.json"))
+
+
+def test_kill_and_interrupt_in_every_phase_then_the_same_command_resumes(graph, reference):
     g = graph
-    # 1. while planning sortie 2 (sortie 1 recorded, no plan of sortie 2 journaled yet)
+    # 1. kill -9 while planning sortie 2 (sortie 1 recorded, no plan of sortie 2 journaled yet)
     recs = _kill_hive_when(g, lambda r: r and r[-1]["type"] == "recorded" and r[-1]["sortie"] == 1,
                            "sortie 1 to be recorded")
     assert recs[-1]["type"] == "recorded", "the kill missed the planning of sortie 2"
     eid = recs[0]["experiment_id"]
-    # 2. between the two shards' uploads of sortie 2
+    # 2. SIGTERM while planning sortie 2: exit 143, sortie 1 kept
+    hive = g.start_hive()
+    _wait(lambda: "resumed from" in g.log(f"hive{g.hive_runs}") or hive.poll() is not None, "the hive to resume")
+    log = g.log(f"hive{g.hive_runs}")
+    assert f"resuming experiment {eid!r}" in log and "1 sortie(s) recorded" in log, log[-3000:]
+    assert _count(_journal(g.out), "planned", 2) == 0, "the signal missed the planning of sortie 2"
+    _interrupt(g, hive, signal.SIGTERM, 143, [1])
+    # 3. kill -9 between the two shards' uploads of sortie 2 (shard 1 frozen)
     shard1 = g.procs["swarm_1"].pid
     os.kill(shard1, signal.SIGSTOP)
     try:
@@ -220,10 +243,8 @@ def test_kill_9_in_every_phase_then_the_same_command_resumes(graph, reference):
                                "shard 0's upload of sortie 2")
     finally:
         os.kill(shard1, signal.SIGCONT)
-    log = g.log(f"hive{g.hive_runs}")
-    assert f"resuming experiment {eid!r}" in log and "1 sortie(s) recorded" in log, log[-3000:]
     assert [(r["sortie"], r["shard"]) for r in recs if r["type"] == "upload" and r["sortie"] == 2] == [(2, 0)]
-    # 3. after the broadcast of sortie 3, no upload in (both shards frozen)
+    # 4. kill -9 after the broadcast of sortie 3, no upload in (both shards frozen)
     hive = g.start_hive()
     _wait(lambda: _count(_journal(g.out), "recorded", 2) == 1 or hive.poll() is not None, "sortie 2 to be recorded")
     g.signal_shards(signal.SIGSTOP)
@@ -233,50 +254,25 @@ def test_kill_9_in_every_phase_then_the_same_command_resumes(graph, reference):
         assert hive.poll() is None, g.log(f"hive{g.hive_runs}")[-3000:]
         hive.send_signal(signal.SIGKILL)
         hive.wait(timeout=10)
+        recs = _journal(g.out)
+        assert _count(recs, "upload", 3) == 0 and recs[-1]["type"] == "broadcast"
+        # 5. SIGINT while waiting for sortie 3's uploads (broadcast again from the journal): exit 130
+        hive = g.start_hive()
+        _wait(lambda: "(from the journal" in g.log(f"hive{g.hive_runs}") or hive.poll() is not None,
+              "sortie 3 to be broadcast again")
+        _interrupt(g, hive, signal.SIGINT, 130, [1, 2])
     finally:
         g.signal_shards(signal.SIGCONT)
-    recs = _journal(g.out)
-    assert _count(recs, "upload", 3) == 0 and recs[-1]["type"] == "broadcast"
-    # 4. while writing the results (every sortie recorded, ros_run.json -- written last -- not yet there)
+    # 6. kill -9 while writing the results (every sortie recorded, ros_run.json -- written last -- not yet there)
     done = os.path.join(g.out, "ros_run.json")
     recs = _kill_hive_when(g, lambda r: _count(r, "recorded") == SORTIES, "sortie 3 to be recorded")
     assert not os.path.exists(done), "the kill missed the result writing"
-    assert "from the journal" in g.log(f"hive{g.hive_runs}")     # sortie 3 broadcast again, not planned again
-    # 5. the same command once more: done, the uninterrupted run's results
+    # 7. the same command once more: done, the uninterrupted run's results
     rc, log = g.run_hive()
     assert rc == 0, log[-3000:]
     recs = _check_finished(g, reference, log)
     assert recs[0]["experiment_id"] == eid and _count(recs, "header") == 1
-
-
-def test_sigterm_and_sigint_end_the_run_as_interrupted_and_the_same_command_resumes(graph, reference):
-    g = graph
-    for sig, code in ((signal.SIGTERM, 143), (signal.SIGINT, 130)):
-        hive = g.start_hive()
-        if sig == signal.SIGTERM:     # while planning sortie 2
-            _wait(lambda: (lambda r: r and r[-1]["type"] == "recorded")(_journal(g.out)), "sortie 1 to be recorded")
-            recorded = [1]
-        else:                         # while waiting for the uploads of sortie 3 (shards frozen)
-            _wait(lambda: _count(_journal(g.out), "recorded", 2) == 1, "sortie 2 to be recorded")
-            g.signal_shards(signal.SIGSTOP)
-            _wait(lambda: _count(_journal(g.out), "broadcast", 3) == 1, "the broadcast of sortie 3")
-            recorded = [1, 2]
-        t0 = time.monotonic()
-        hive.send_signal(sig)
-        rc = hive.wait(timeout=15)
-        took = time.monotonic() - t0
-        if sig == signal.SIGINT:
-            g.signal_shards(signal.SIGCONT)
-        log = g.log(f"hive{g.hive_runs}")
-        assert rc == code, log[-3000:]
-        assert took < 5.0, f"{took:.1f} s from the signal to the exit"
-        run = json.loads(open(os.path.join(g.out, "ros_run.json")).read())
-        assert run["status"] == "interrupted" and [s["sortie"] for s in run["sorties"]] == recorded, run
-        assert "interrupted" in run["message"]
-        assert not os.path.exists(os.path.join(g.out, "result.json"))
-    rc, log = g.run_hive()                   # the same command
-    assert rc == 0, log[-3000:]
-    _check_finished(g, reference, log)
+    assert _count(recs, "broadcast") == SORTIES                # each sortie's broadcast journaled once
 
 
 def test_fresh_moves_the_old_files_aside(tmp_path):

@@ -194,3 +194,29 @@ def test_hive_out_dir_with_another_experiments_journal(tmp_path):
     proc, took = _run([os.path.join(VENV_BIN, "hive_supervisor_node"), "--ros-args", "-p", f"out_dir:={tmp_path}",
                        "-p", "experiment_id:=mine"], env=_node_env())
     _assert_one_line_exit_2(proc, took, "experiment_id", "someone-else", "fresh")
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(robot_count=1_410_065_408), "robot_count"),      # robots: 1e10 wrapped to uint32 on the wire
+    (dict(robot_count=3_000_000, shard_count=1), "robot_count"),
+    (dict(sortie_duration=1e9), "sortie_duration"),
+    (dict(sortie_count=10 ** 6, sortie_index=1), "sortie_count"),
+])
+def test_a_shard_refuses_an_absurd_broadcast_before_allocating(ros_small, change, field):
+    """A broadcast beyond the maxima (from a rogue or broken hive) is refused by the shard,
+    naming the field, and changes no state -- nothing is simulated."""
+    from bee_agent.broadcast import Broadcast, BroadcastRejected
+    from bee_agent.params import SortieParams
+    from swarm_sim.shard import Shard
+
+    sw = ros_small.swarm
+    kw = dict(experiment_id="e", sortie_index=1, sortie_count=2, robot_count=300, shard_count=1,
+              sortie_duration=sw.sortie_duration, time_step=sw.dt, k_fly=sw.k_fly, seed=0)
+    kw.update(change)
+    b = Broadcast.from_params(SortieParams(5.0, 4.0, [0.5] * 3, 0.0, 20.0, 1), **kw)
+    shard = Shard(ros_small.layout, shard_index=0, shard_count=kw["shard_count"])
+    t0 = time.monotonic()
+    with pytest.raises(BroadcastRejected) as err:
+        shard.decide(b)
+    assert err.value.field == field and time.monotonic() - t0 < 1.0
+    assert shard.tracker.last_sortie == 0 and shard.tracker.experiment_id == ""

@@ -29,7 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .checks import InvalidValue, finite_array, finite_number
+from .checks import (MAX_SORTIES, MAX_STEPS_PER_SORTIE, InvalidValue, finite_array, finite_number, seed_value,
+                     swarm_size)
 from .params import ParamsError, SortieParams
 
 FLY = "fly"
@@ -114,6 +115,9 @@ def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, 
         raise BroadcastRejected("robot_count", f"must be > 0, got {b.robot_count}")
     if int(b.shard_count) < 1:
         raise BroadcastRejected("shard_count", f"must be >= 1, got {b.shard_count}")
+    swarm_size(b.robot_count, b.shard_count, robots_name="robot_count", error=BroadcastRejected)  # the maxima
+    if int(b.sortie_count) > MAX_SORTIES:
+        raise BroadcastRejected("sortie_count", f"must be <= {MAX_SORTIES}, got {b.sortie_count}")
     if shard_count is not None and int(b.shard_count) != int(shard_count):
         raise BroadcastRejected("shard_count", f"broadcast says {b.shard_count} shards, this shard is one of "
                                                f"{shard_count}")
@@ -124,6 +128,9 @@ def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, 
     ts = _finite(b.sortie_duration, "sortie_duration", positive=True)
     if ts < dt:
         raise BroadcastRejected("sortie_duration", f"{ts} is shorter than one time step {dt}")
+    if ts / dt > MAX_STEPS_PER_SORTIE * (1 + 1e-9):
+        raise BroadcastRejected("sortie_duration", f"{ts:g} s at time_step {dt:g} s is more than "
+                                                   f"{MAX_STEPS_PER_SORTIE} steps")
     steps = round(ts / dt)
     if abs(steps * dt - ts) > 1e-9 * ts:
         raise BroadcastRejected("sortie_duration", f"{ts} is not a whole number of time steps {dt}")
@@ -141,8 +148,7 @@ def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, 
         raise BroadcastRejected("hover_rate_per_row", f"k_hov*time_step exceeds 1 (max rate {float(k.max())})")
     if not 1 <= int(b.switch_row) <= q:
         raise BroadcastRejected("switch_row", f"r_v={b.switch_row} outside 1..{q} (the rows)")
-    if int(b.seed) < 0:
-        raise BroadcastRejected("seed", f"must be >= 0, got {b.seed}")
+    seed_value(b.seed, "seed", error=BroadcastRejected)
     try:
         params = b.params()
         params.check(num_rows=q, dt=dt)

@@ -289,3 +289,29 @@ def test_fresh_moves_the_old_files_aside(tmp_path):
     assert sorted(os.listdir(out / prev[0])) == ["journal.jsonl", "result.json"]
     assert (out / prev[0] / "result.json").read_text() == '{"old": true}'
     assert "old" not in (out / "journal.jsonl").read_text()        # a new journal (empty: no experiment began)
+
+
+def test_pollinate_optimize_killed_mid_run_resumes_from_its_journal(tmp_path, scenario3, reference):
+    """The in-process path (``pollinate optimize --strategy closed --out DIR``, the same engine)
+    killed with SIGKILL after its first sortie, then run again: the uninterrupted result."""
+    out = str(tmp_path / "cli")
+    cmd = [os.path.join(VENV_BIN, "pollinate"), "optimize", "--scenario", scenario3, "--strategy", "closed",
+           "--budget", str(BUDGET), "--seed", str(SEED), "--shards", str(SHARDS), "--validation-runs", "0",
+           "--no-plots", "--out", out]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait(lambda: _count(_journal(out), "recorded") >= 1 or proc.poll() is not None, "sortie 1 to be recorded")
+        assert proc.poll() is None, "pollinate ended before the kill"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not os.path.exists(os.path.join(out, "result.json"))
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "resumed" in done.stderr
+    result = json.loads(open(os.path.join(out, "result.json")).read())
+    assert _strip(result) == _strip(reference)
+    recs = _journal(out)
+    assert [r["sortie"] for r in recs if r["type"] == "planned"] == list(range(1, SORTIES + 1))

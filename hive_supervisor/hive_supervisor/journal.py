@@ -45,6 +45,7 @@ import datetime
 import json
 import math
 import os
+import threading
 
 VERSION = 1
 FORMAT = "hive-journal"
@@ -136,6 +137,17 @@ def read_journal(path: str) -> tuple[list, int]:
     return records, good
 
 
+def _flat(d: dict, prefix: str = "") -> dict:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (to name the one setting that differs)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and v:
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def move_aside(out_dir: str, *, now=None) -> str | None:
     """Move every entry of ``out_dir`` (except earlier ``previous-*`` folders) into a new
     ``out_dir/previous-<UTC timestamp>/``; returns that folder, or None when there was
@@ -185,6 +197,7 @@ class Journal:
         self.path = path
         self.records = records
         self._fh = fh
+        self._lock = threading.Lock()      # the engine's driver thread and the upload callbacks both append
 
     @classmethod
     def open(cls, out_dir: str, *, fresh: bool = False) -> "Journal":
@@ -228,10 +241,12 @@ class Journal:
     def append(self, record: dict) -> None:
         """Write ``record`` (``type`` and its fields) as one line, flushed and fsync'd."""
         rec = {"v": VERSION, **record}
-        self._fh.write(encode(rec))
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
-        self.records.append(rec)
+        line = encode(rec)
+        with self._lock:
+            self._fh.write(line)
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self.records.append(rec)
 
     def write_header(self, experiment_id: str, fingerprint: dict) -> None:
         if self.records:
@@ -247,9 +262,10 @@ class Journal:
             return
         if h.get("format") != FORMAT:
             raise JournalError(f"{self.path}: not a hive journal (format {h.get('format')!r})")
-        old = h.get("fingerprint") or {}
-        for key in sorted(set(old) | set(fingerprint)):
-            a, b = old.get(key), json.loads(json.dumps(fingerprint.get(key), default=_json_default))
+        old = _flat(h.get("fingerprint") or {})
+        new = _flat(json.loads(json.dumps(fingerprint, default=_json_default)))
+        for key in sorted(set(old) | set(new)):
+            a, b = old.get(key), new.get(key)
             if a != b:
                 raise JournalError(f"{os.path.dirname(self.path)} holds the journal of a different experiment "
                                    f"({key}: journaled {a!r}, now {b!r}); give another output folder, or start "

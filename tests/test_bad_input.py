@@ -220,3 +220,10 @@ def test_a_shard_refuses_an_absurd_broadcast_before_allocating(ros_small, change
         shard.decide(b)
     assert err.value.field == field and time.monotonic() - t0 < 1.0
     assert shard.tracker.last_sortie == 0 and shard.tracker.experiment_id == ""
+
+
+@pytest.mark.parametrize("name", ["x/../../..", "two words", "..", "", "a" * 101, ".hidden"])
+def test_unsafe_scenario_names_are_refused(tmp_path, capsys, name):
+    path = _scenario(tmp_path, "named", lambda r: r.__setitem__("name", name))
+    proc, took = _in_process(capsys, ["layout", "--scenario", path])
+    _assert_one_line_exit_2(proc, took, "named.yaml", "name:")

@@ -9,7 +9,7 @@ first problem found; nothing is half-loaded.
 
 Schema (keys marked * are optional)::
 
-    name: str
+    name: str                                # 1-100 of A-Z a-z 0-9 . _ - (it ends up in paths)
     description*: str
     units*: {length: ft, time: s}
     field:
@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -92,6 +93,9 @@ MAX_FILE_BYTES = 16 * 1024 * 1024
 MAX_YAML_DEPTH = 64
 MAX_YAML_ALIASES = 1_000
 MAX_YAML_NODES = 1_000_000
+#: A scenario's ``name`` becomes part of paths (``out/experiment-<name>-seed<S>``): no spaces,
+#: slashes or ``..``.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 
 
 def _yaml_shape_check(text: str, where: str) -> None:
@@ -445,8 +449,9 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
     name = raw["name"]
     if not isinstance(name, str) or not name:
         raise ScenarioError("name: expected a non-empty string")
-    if len(name) > 200:
-        raise ScenarioError(f"name: at most 200 characters, got {len(name)}")
+    if not NAME_PATTERN.fullmatch(name):
+        raise ScenarioError(f"name: {name!r} is not a safe name (it becomes part of file and folder names): 1-100 "
+                            f"letters, digits, '.', '_' or '-', starting with a letter or digit")
     if "description" in raw and not isinstance(raw["description"], (str, type(None))):
         raise ScenarioError(f"description: expected a string, got {type(raw['description']).__name__}")
     if "units" in raw:

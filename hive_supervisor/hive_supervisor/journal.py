@@ -45,6 +45,7 @@ import datetime
 import json
 import math
 import os
+import threading
 
 VERSION = 1
 FORMAT = "hive-journal"
@@ -53,6 +54,10 @@ PREVIOUS_PREFIX = "previous-"
 
 #: The longest journal line read back (a sortie's upload of a million-cell field is ~25 MB).
 MAX_LINE_BYTES = 64 * 1024 * 1024
+
+
+#: How to start over, as the error messages say it.
+FRESH_HINT = "fresh (pollinate optimize --fresh, hive_supervisor_node -p fresh:=true; old files are moved aside)"
 
 
 class JournalError(ValueError):
@@ -121,15 +126,26 @@ def read_journal(path: str) -> tuple[list, int]:
         except (UnicodeDecodeError, ValueError) as exc:
             if last:              # a torn final line that happened to end in a newline byte
                 break
-            raise JournalError(f"{path}: line {n}: malformed journal line ({exc}); move the folder aside or "
-                               f"start with fresh") from None
+            raise JournalError(f"{path}: line {n}: malformed journal line ({exc}); start over with "
+                               f"{FRESH_HINT}") from None
         v = rec.get("v", 1)
         if not isinstance(v, int) or v > VERSION:
             raise JournalError(f"{path}: line {n}: journal format version {v!r} is newer than this hive's "
-                               f"({VERSION}); use a newer hive_supervisor or start with fresh")
+                               f"({VERSION}); use a newer hive_supervisor or start over with {FRESH_HINT}")
         records.append(rec)
         good += len(raw) + 1
     return records, good
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (to name the one setting that differs)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and v:
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def move_aside(out_dir: str, *, now=None) -> str | None:
@@ -155,6 +171,22 @@ def move_aside(out_dir: str, *, now=None) -> str | None:
     return dest
 
 
+def open_journal(out_dir: str, *, fresh: bool = False, experiment_id: str = "") -> "Journal | None":
+    """The journal of an output folder as the hive node opens it: None without ``out_dir``
+    (``fresh`` is then an error); ``experiment_id`` given must match the journal's."""
+    if not out_dir:
+        if fresh:
+            raise JournalError("fresh: needs an out_dir (there is nothing to start over)")
+        return None
+    journal = Journal.open(out_dir, fresh=fresh)
+    if experiment_id and journal.experiment_id not in (None, experiment_id):
+        journal.close()
+        raise JournalError(f"experiment_id: {out_dir} holds the journal of experiment {journal.experiment_id!r}, "
+                           f"not {experiment_id!r}; resume with that id, another folder, or start over with "
+                           f"{FRESH_HINT}")
+    return journal
+
+
 class Journal:
     """An append-only journal file (see the module docstring).
 
@@ -165,6 +197,7 @@ class Journal:
         self.path = path
         self.records = records
         self._fh = fh
+        self._lock = threading.Lock()      # the engine's driver thread and the upload callbacks both append
 
     @classmethod
     def open(cls, out_dir: str, *, fresh: bool = False) -> "Journal":
@@ -208,10 +241,12 @@ class Journal:
     def append(self, record: dict) -> None:
         """Write ``record`` (``type`` and its fields) as one line, flushed and fsync'd."""
         rec = {"v": VERSION, **record}
-        self._fh.write(encode(rec))
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
-        self.records.append(rec)
+        line = encode(rec)
+        with self._lock:
+            self._fh.write(line)
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self.records.append(rec)
 
     def write_header(self, experiment_id: str, fingerprint: dict) -> None:
         if self.records:
@@ -227,13 +262,14 @@ class Journal:
             return
         if h.get("format") != FORMAT:
             raise JournalError(f"{self.path}: not a hive journal (format {h.get('format')!r})")
-        old = h.get("fingerprint") or {}
-        for key in sorted(set(old) | set(fingerprint)):
-            a, b = old.get(key), json.loads(json.dumps(fingerprint.get(key), default=_json_default))
+        old = _flat(h.get("fingerprint") or {})
+        new = _flat(json.loads(json.dumps(fingerprint, default=_json_default)))
+        for key in sorted(set(old) | set(new)):
+            a, b = old.get(key), new.get(key)
             if a != b:
-                raise JournalError(f"out_dir: {os.path.dirname(self.path)} holds the journal of a different experiment "
-                                   f"({key}: journaled {a!r}, now {b!r}); give another out_dir, or fresh to "
-                                   f"start over (the old files are moved aside)")
+                raise JournalError(f"{os.path.dirname(self.path)} holds the journal of a different experiment "
+                                   f"({key}: journaled {a!r}, now {b!r}); give another output folder, or start "
+                                   f"over with {FRESH_HINT}")
 
     def close(self) -> None:
         if self._fh is not None and not self._fh.closed:

@@ -190,22 +190,22 @@ def test_bad_option_values_exit_2_with_one_line(tmp_path, args, option):
     assert not (tmp_path / "run").exists()
 
 
-def test_a_scenario_name_is_slugged_for_paths(tmp_path):
-    """A name with spaces and `..` neither shifts the launcher's fields nor leaves out/."""
+def test_an_unsafe_scenario_name_is_refused_before_anything_starts(tmp_path):
+    """A name with spaces, slashes and `..` (it would end up in paths) is refused by the
+    scenario loader: one line naming the key, exit 2, no node started, nothing written."""
     import yaml
 
     raw = yaml.safe_load(open(SMALL))
     raw["name"] = "x/../../.. evil name"
     scen = tmp_path / "evil.yaml"
     scen.write_text(yaml.safe_dump(raw))
-    expected = os.path.join(REPO, "out", "experiment-x_.._.._.._evil_name-seed0")
-    shutil.rmtree(expected, ignore_errors=True)
-    try:
-        proc = subprocess.run(["bash", SCRIPT, "--scenario", str(scen), "--domain-id", str(allocate_domain_id()),
-                               "--budget", "5", "--sorties", "1", "--via", "venv"],
-                              env=_env(), capture_output=True, text=True, timeout=120)
-        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
-        assert f"results in {expected} " in proc.stdout
-        assert "wind_x:=field" not in open(os.path.join(expected, "log", "swarm_0.log")).read()
-    finally:
-        shutil.rmtree(expected, ignore_errors=True)
+    before = set(os.listdir(os.path.join(REPO, "out"))) if os.path.isdir(os.path.join(REPO, "out")) else set()
+    proc = subprocess.run(["bash", SCRIPT, "--scenario", str(scen), "--domain-id", str(allocate_domain_id()),
+                           "--budget", "5", "--sorties", "1", "--via", "venv"],
+                          env=_env(), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stdout[-3000:] + proc.stderr[-2000:]
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "name:" in lines[0] and "not a safe name" in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr and "started" not in proc.stdout
+    after = set(os.listdir(os.path.join(REPO, "out"))) if os.path.isdir(os.path.join(REPO, "out")) else set()
+    assert after == before

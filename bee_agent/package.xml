@@ -7,6 +7,7 @@
   <maintainer email="dev@example.com">Swarm pollination project</maintainer>
   <license>MIT</license>
 
+  <exec_depend>field_world</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

@@ -18,7 +18,7 @@ NX, NY, Q = 35, 25, 7  # 875 cells, 7 rows
 # The contract of the messages (field name -> rosidl type), as documented in the .msg files.
 EXPECTED_FIELDS = {
     "SortieBroadcast": {
-        "stamp": "builtin_interfaces/Time", "experiment_id": "string",
+        "header": "std_msgs/Header", "experiment_id": "string",
         "sortie_index": "uint32", "sortie_count": "uint32", "robot_count": "uint32",
         "shard_count": "uint32", "sortie_duration": "double", "time_step": "double",
         "k_fly": "double", "speed": "double", "diffusion": "double",
@@ -26,7 +26,7 @@ EXPECTED_FIELDS = {
         "switch_row": "uint32", "seed": "uint64",
     },
     "VisitUpload": {
-        "experiment_id": "string", "sortie_index": "uint32", "shard_index": "uint32",
+        "header": "std_msgs/Header", "experiment_id": "string", "sortie_index": "uint32", "shard_index": "uint32",
         "shard_count": "uint32", "robots_flown": "uint32", "nx": "uint32", "ny": "uint32",
         "visits_per_cell": "sequence<double>", "simulated_time": "double", "wall_time": "double",
     },
@@ -40,7 +40,7 @@ EXPECTED_FIELDS = {
         "hive_y_max": "double",
     },
     "HiveStatus": {
-        "experiment_id": "string", "state": "string", "sortie_index": "uint32",
+        "header": "std_msgs/Header", "experiment_id": "string", "state": "string", "sortie_index": "uint32",
         "sortie_count": "uint32", "f1": "double", "f2": "double", "f3": "double",
         "message": "string",
     },
@@ -49,9 +49,10 @@ EXPECTED_FIELDS = {
 
 def make_sortie_broadcast():
     from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
 
     return bmsg.SortieBroadcast(
-        stamp=Time(sec=1_700_000_000, nanosec=123_456_789),
+        header=Header(stamp=Time(sec=1_700_000_000, nanosec=123_456_789), frame_id="field"),
         experiment_id="closed-loop/nonuniform/β-test",
         sortie_index=3, sortie_count=12, robot_count=4000, shard_count=4,
         sortie_duration=1800.0, time_step=0.25, k_fly=0.0125, speed=3.5, diffusion=0.75,
@@ -163,7 +164,7 @@ def test_large_uint64_seed_survives():
     msg = make_sortie_broadcast()
     back = deserialize_message(serialize_message(msg), bmsg.SortieBroadcast)
     assert back.seed == 2**63 + 12345
-    assert back.stamp.sec == 1_700_000_000 and back.stamp.nanosec == 123_456_789
+    assert back.header.stamp.sec == 1_700_000_000 and back.header.stamp.nanosec == 123_456_789
     assert list(back.hover_rate_per_row) == pytest.approx([0.001 * (q + 1) for q in range(Q)])
 
 

@@ -78,7 +78,7 @@ def test_happy_path_two_sorties(make_engine, ros_small):
     b = e.transport.broadcasts[-1]
     assert (b.sortie_index, b.shard_count, b.robot_count, b.seed) == (1, 2, ros_small.swarm.robots, 3)
     assert b.params() == e.strategy.records[0].params
-    assert [s.state for s in e.transport.statuses] == ["broadcast", "waiting"]
+    assert [s.state for s in e.transport.statuses] == ["planning", "waiting"]
     assert e.transport.statuses[-1].metrics is None                  # nothing recorded yet
     assert not e.step()                                              # waiting: nothing to do
     assert e.offer_upload(upload(e, shard=1)) == "accepted"

@@ -44,14 +44,15 @@ def env(tmp_path):
     return e
 
 
-NO_DAEMON = ("--no-daemon", "--spin-time", "2")    # no daemon process left behind
+NO_DAEMON = ()     # the graph comes from the ros2 daemon of the test's domain, stopped at the end
 
 
 def ros2(env, *args, timeout=60, check=True):
-    for _ in range(5):         # discovery without the daemon can miss a node for a moment: ask again
+    for _ in range(10):        # the daemon's first answer can miss a node for a moment: ask again
         proc = subprocess.run([ROS2, *args], env=env, capture_output=True, text=True, timeout=timeout, cwd="/")
         if "Node not found" not in proc.stderr:
             break
+        time.sleep(0.5)
     if check:
         assert proc.returncode == 0, f"ros2 {' '.join(args)}: exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
     return proc
@@ -145,6 +146,7 @@ def test_ros2_run_of_every_node_latched_topics_and_parameters(env, tmp_path):
         assert "Setting parameter failed" in read_only.stdout + read_only.stderr
     finally:
         codes = {name: stop(p) for name, p in procs.items()}
+        ros2(env, "daemon", "stop", check=False)
     assert codes["field"] == 0 and codes["swarm"] == 0, codes
     assert all(group_gone(p.pid) for p in procs.values())
 

@@ -100,12 +100,22 @@ def test_closed_loop_over_dds_equals_in_process(ros_context, tmp_path):
     assert res["final_metrics"] == hive_result["final_metrics"]
     assert [e["params"] for e in res["sorties"]] == [e["params"] for e in hive_result["sorties"]]
 
-    # each shard's upload is the micro model's run for that shard's stream
-    model = MicroModel.from_scenario(scenario)
+    # each shard's upload is the micro model's run for that shard's stream, on the field and
+    # with the parameters as they cross the wire (SI, back to ft: field_world.units)
+    from field_world.units import roundtrip_layout
+    sw = scenario.swarm
+    model = MicroModel(roundtrip_layout(scenario.layout), k_fly=sw.k_fly, sortie_duration=sw.sortie_duration,
+                       dt=sw.dt, wind=scenario.wind)
     for k in range(2):
         assert [j for j, _ in shard_uploads[k]] == [1, 2]
         for (j, visits), rec in zip(shard_uploads[k], node_records):
-            expect = model.run_sortie(rec.params, scenario.swarm.robots, seed=SEED, sortie_index=j,
+            from bee_agent.broadcast import Broadcast
+            from bee_agent.wire import roundtrip_broadcast
+            b = roundtrip_broadcast(Broadcast.from_params(rec.params, experiment_id="x", sortie_index=j, sortie_count=2,
+                                                          robot_count=sw.robots, shard_count=2,
+                                                          sortie_duration=sw.sortie_duration, time_step=sw.dt,
+                                                          k_fly=sw.k_fly, seed=SEED))
+            expect = model.run_sortie(b.params(), scenario.swarm.robots, seed=SEED, sortie_index=j,
                                       shard_index=k, shard_count=2)
             np.testing.assert_array_equal(visits, expect)
     np.testing.assert_array_equal(shard_uploads[0][0][1] + shard_uploads[1][0][1], node_records[0].uploaded_visits)
@@ -141,12 +151,15 @@ def test_field_world_serves_layout_and_latched_topics(ros_context, tmp_path):
         assert spin_until(ex, client.service_is_ready, 10)
         fut = client.call_async(GetFieldLayout.Request())
         assert spin_until(ex, lambda: fut.done() and "layout" in got and "occ" in got, 10)
+        from field_world.units import roundtrip_layout
         expected = load_scenario(SMALL).layout
-        assert layout_from_msg(fut.result().layout).same_as(expected)
-        assert layout_from_msg(got["layout"]).same_as(expected)
+        assert layout_from_msg(fut.result().layout).same_as(roundtrip_layout(expected))   # m on the wire, ft again
+        assert layout_from_msg(got["layout"]).same_as(roundtrip_layout(expected))
+        assert fut.result().layout.cell_size == expected.cell_size * 0.3048
         occ = got["occ"]
         assert (occ.info.width, occ.info.height) == (expected.nx, expected.ny)
-        assert occ.info.resolution == pytest.approx(expected.cell_size)
+        assert occ.info.resolution == pytest.approx(expected.cell_size * 0.3048)     # metres (REP 103)
+        assert occ.header.frame_id == "field"
         np.testing.assert_array_equal(np.asarray(occ.data, dtype=np.int8), occupancy_values(expected))
     finally:
         ex.remove_node(late)

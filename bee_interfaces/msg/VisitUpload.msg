@@ -2,6 +2,8 @@
 # swarm_sim_node to hive_supervisor_node. Units: time s.
 # Published reliable + keep-all: uploads must not be dropped.
 
+std_msgs/Header header          # stamp: when the shard published the upload (ROS time)
+
 string experiment_id            # echoes SortieBroadcast.experiment_id
 uint32 sortie_index             # echoes SortieBroadcast.sortie_index (1-based)
 uint32 shard_index              # k, 0-based index of the uploading shard (0 .. shard_count-1)

@@ -6,10 +6,14 @@ work without ROS). Sequence fields are filled from ``array.array`` buffers (``'d
 for float64[], ``'H'`` uint16[], ``'I'`` uint32[], ``'b'`` int8[]), which rclpy takes
 without a per-element Python conversion; they are read back with ``numpy.frombuffer``.
 
+Units (REP 103): every length on the wire is in metres (:mod:`field_world.units`, the one
+place where feet become metres and back); the layout object keeps the scenario's feet.
+
 Occupancy grid encoding (``field/occupancy``; one cell of the grid per layout cell,
-``resolution`` = ``cell_size`` in the scenario's length unit -- ft for the paper --,
-origin at the layout's south-west corner, row-major from the south-west cell exactly
-like the layout's cell index ``i = iy*nx + ix``):
+``resolution`` = ``cell_size`` in m (1.2192 m for the paper's 4 ft), origin at the layout's
+south-west corner in m, in frame ``frame_id`` (default ``field``: x east, y north, z up,
+origin at the field's south-west corner), row-major from the south-west cell exactly like
+the layout's cell index ``i = iy*nx + ix``):
 
 ====================  =====
 cell                  value
@@ -31,6 +35,7 @@ import array
 import numpy as np
 
 from .layout import FieldLayout, Rect
+from .units import ft_to_m, m_to_ft
 
 OCC_FREE = 0
 OCC_HIVE = 100
@@ -82,22 +87,22 @@ def layout_to_msg(layout: FieldLayout):
     from bee_interfaces.msg import FieldLayout as FieldLayoutMsg
 
     msg = FieldLayoutMsg()
-    msg.cell_size = float(layout.cell_size)
+    msg.cell_size = ft_to_m(layout.cell_size)
     msg.nx = int(layout.nx)
     msg.ny = int(layout.ny)
-    msg.origin_x = float(layout.origin[0])
-    msg.origin_y = float(layout.origin[1])
+    msg.origin_x = ft_to_m(layout.origin[0])
+    msg.origin_y = ft_to_m(layout.origin[1])
     msg.row_of_cell = u16_array(layout.row_of_cell)
     msg.cultivar_of_cell = u16_array(layout.cultivar_of_cell)
     msg.hive_cells = u32_array(layout.hive_cells)
     msg.target_visits_per_cell = f64_array(layout.target_visits_per_cell)
     msg.row_count = int(layout.num_rows)
-    msg.row_x_left = f64_array(layout.row_x_left)
-    msg.row_x_right = f64_array(layout.row_x_right)
-    msg.hive_x_min = float(layout.hive.x_min)
-    msg.hive_x_max = float(layout.hive.x_max)
-    msg.hive_y_min = float(layout.hive.y_min)
-    msg.hive_y_max = float(layout.hive.y_max)
+    msg.row_x_left = f64_array(ft_to_m(np.asarray(layout.row_x_left, dtype=np.float64)))
+    msg.row_x_right = f64_array(ft_to_m(np.asarray(layout.row_x_right, dtype=np.float64)))
+    msg.hive_x_min = ft_to_m(layout.hive.x_min)
+    msg.hive_x_max = ft_to_m(layout.hive.x_max)
+    msg.hive_y_min = ft_to_m(layout.hive.y_min)
+    msg.hive_y_max = ft_to_m(layout.hive.y_max)
     return msg
 
 
@@ -122,15 +127,15 @@ def layout_from_msg(msg) -> FieldLayout:
     if hive.size and (hive.min() < 0 or hive.max() >= m):
         raise ValueError(f"hive_cells: indices must lie in 0..{m - 1}")
     return FieldLayout(
-        cell_size=float(msg.cell_size), nx=nx, ny=ny,
-        origin=(float(msg.origin_x), float(msg.origin_y)),
+        cell_size=m_to_ft(msg.cell_size), nx=nx, ny=ny,
+        origin=(m_to_ft(msg.origin_x), m_to_ft(msg.origin_y)),
         row_of_cell=to_numpy(msg.row_of_cell, np.int64),
         cultivar_of_cell=to_numpy(msg.cultivar_of_cell, np.int64),
         hive_cells=hive,
         target_visits_per_cell=to_numpy(msg.target_visits_per_cell, np.float64),
-        row_x_left=to_numpy(msg.row_x_left, np.float64),
-        row_x_right=to_numpy(msg.row_x_right, np.float64),
-        hive=Rect(float(msg.hive_x_min), float(msg.hive_x_max), float(msg.hive_y_min), float(msg.hive_y_max)),
+        row_x_left=m_to_ft(to_numpy(msg.row_x_left, np.float64)),
+        row_x_right=m_to_ft(to_numpy(msg.row_x_right, np.float64)),
+        hive=Rect(m_to_ft(msg.hive_x_min), m_to_ft(msg.hive_x_max), m_to_ft(msg.hive_y_min), m_to_ft(msg.hive_y_max)),
     )
 
 
@@ -158,11 +163,11 @@ def occupancy_grid_msg(layout: FieldLayout, *, frame_id: str = "field", stamp=No
     if stamp is not None:
         msg.header.stamp = stamp
         msg.info.map_load_time = stamp
-    msg.info.resolution = float(layout.cell_size)
+    msg.info.resolution = ft_to_m(layout.cell_size)
     msg.info.width = int(layout.nx)
     msg.info.height = int(layout.ny)
-    msg.info.origin.position.x = float(layout.origin[0])
-    msg.info.origin.position.y = float(layout.origin[1])
+    msg.info.origin.position.x = ft_to_m(layout.origin[0])
+    msg.info.origin.position.y = ft_to_m(layout.origin[1])
     msg.info.origin.position.z = 0.0
     msg.info.origin.orientation.w = 1.0
     msg.data = i8_array(occupancy_values(layout))

@@ -55,7 +55,7 @@ FAILED = "failed"
 
 #: ``HiveStatus.state`` values: ``broadcast`` while planning and sending sortie ``j``,
 #: ``waiting`` for its uploads, then ``done`` or ``failed``.
-STATUS_STATES = ("broadcast", "waiting", "done", "failed")
+STATUS_STATES = ("planning", "waiting", "done", "failed")
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -298,7 +298,7 @@ class Experiment:
     def _plan_and_broadcast(self):
         st = self.strategy
         j = st.sortie_index
-        self._status("broadcast", f"planning sortie {j}")
+        self._status("planning", f"planning sortie {j}")
         t0 = time.perf_counter()
         params = st.next_sortie()
         self._plan_s = time.perf_counter() - t0

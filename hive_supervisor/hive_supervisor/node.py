@@ -5,7 +5,7 @@ builds the strategy (:func:`hive_supervisor.planning.strategy_from_settings`, th
 ``pollinate optimize`` drives in process) and an :class:`hive_supervisor.experiment.Experiment`
 whose sortie loop runs in a driver thread: broadcasts out on ``hive/sortie``, uploads from
 ``swarm/upload`` into the engine (a bad one is logged naming the field), status on
-``hive/status`` (``broadcast`` while planning and sending sortie ``j``, ``waiting``,
+``hive/status`` (``planning`` while planning sortie ``j``, ``waiting`` once it is broadcast,
 ``done``, ``failed``). At the end it writes the result files and the run log
 (``ros_run.json``, ``sorties.tsv``) into ``out_dir`` and exits 0 (done) or 1 (a sortie
 timed out naming the missing shards, no layout, a planning error). It never learns the
@@ -23,6 +23,7 @@ from rclpy.node import Node
 
 from field_world.ros_runtime import EXIT_CONFIG, EXIT_FAILED, LayoutClient, ParamSpec, declare_parameters, run_node
 from field_world.scenario import load_scenario
+from field_world.units import roundtrip_layout
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .experiment import Experiment, Status
@@ -93,7 +94,7 @@ class HiveSupervisorNode(Node):
         self.broadcast_pub = self.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
         self.status_pub = self.create_publisher(HiveStatus, STATUS_TOPIC, STATUS_QOS)
         self.create_subscription(VisitUpload, UPLOAD_TOPIC, self._on_upload, UPLOAD_QOS)
-        self.publish_status(Status(self.experiment_id, "broadcast", 0, self.scenario.objective.sorties,
+        self.publish_status(Status(self.experiment_id, "planning", 0, self.scenario.objective.sorties,
                                    message="waiting for the field layout"))
         self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._end,
                                           timeout=cfg["layout_timeout"])
@@ -110,7 +111,7 @@ class HiveSupervisorNode(Node):
 
     def publish_status(self, status: Status):
         if not self._closing:
-            self.status_pub.publish(status_msg(status))
+            self.status_pub.publish(status_msg(status, stamp=self.get_clock().now().to_msg()))
 
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
@@ -132,7 +133,7 @@ class HiveSupervisorNode(Node):
     # ------------------------------------------------------------ the experiment
     def _on_layout(self, layout):
         sc, cfg = self.scenario, self.config
-        if not layout.same_as(sc.layout):
+        if not layout.same_as(roundtrip_layout(sc.layout)):     # the field as it crosses the wire (m)
             return self._end(f"the layout served ({layout.nx} x {layout.ny} cells, Q={layout.num_rows}) is not the "
                              f"field of scenario {sc.name!r} ({sc.layout.nx} x {sc.layout.ny}, "
                              f"Q={sc.layout.num_rows}); start field_world with the same scenario", EXIT_CONFIG)

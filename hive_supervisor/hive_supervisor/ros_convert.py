@@ -11,16 +11,20 @@ import numpy as np
 
 from bee_agent.broadcast import Broadcast
 from bee_agent.upload import Upload
+from bee_agent.wire import broadcast_to_wire
 from field_world.ros_convert import f64_array, to_numpy
 
 
-def broadcast_to_msg(b: Broadcast, *, stamp=None):
-    """A ``bee_interfaces/SortieBroadcast`` carrying ``b`` (hive side)."""
+def broadcast_to_msg(b: Broadcast, *, stamp=None, frame_id: str = "field"):
+    """A ``bee_interfaces/SortieBroadcast`` carrying ``b`` (hive side; ``b`` in ft, the
+    message in SI units: :func:`bee_agent.wire.broadcast_to_wire`)."""
     from bee_interfaces.msg import SortieBroadcast
 
     msg = SortieBroadcast()
+    msg.header.frame_id = frame_id
     if stamp is not None:
-        msg.stamp = stamp
+        msg.header.stamp = stamp
+    b = broadcast_to_wire(b)
     msg.experiment_id = str(b.experiment_id)
     msg.sortie_index = int(b.sortie_index)
     msg.sortie_count = int(b.sortie_count)
@@ -49,12 +53,14 @@ def upload_from_msg(msg) -> Upload:
         simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time))
 
 
-def status_msg(status):
+def status_msg(status, *, stamp=None):
     """A ``bee_interfaces/HiveStatus`` of a :class:`hive_supervisor.experiment.Status`
     (f1..f3 NaN before the first upload)."""
     from bee_interfaces.msg import HiveStatus
 
     msg = HiveStatus()
+    if stamp is not None:
+        msg.header.stamp = stamp
     msg.experiment_id = str(status.experiment_id)
     msg.state = str(status.state)
     msg.sortie_index = int(status.sortie_index)

@@ -1,7 +1,8 @@
 """The experiment engine's in-process transport: the micro model flies every broadcast at once.
 
 :class:`InProcessSwarm` is the swarm of ``K`` simulator shards without ROS: given a
-broadcast it flies each share ``k`` exactly as ``swarm_sim_node`` shard ``k`` would
+broadcast it flies each share ``k`` exactly as ``swarm_sim_node`` shard ``k`` would (on the
+field and broadcast as they arrive over ROS, through the same SI round trip)
 (:class:`swarm_sim.shard.Shard`: the share's robots from the stream ``(seed, j, run 0,
 shard k)``, the scenario's wind, unknown to the hive) and hands the uploads straight
 to the engine. So :func:`run_closed_loop_in_process` and a run of the three node
@@ -12,6 +13,8 @@ from __future__ import annotations
 
 import uuid
 
+from bee_agent.wire import roundtrip_broadcast
+from field_world.units import roundtrip_layout
 from hive_supervisor.experiment import Experiment
 from swarm_sim.shard import Shard
 
@@ -23,7 +26,8 @@ class InProcessSwarm:
                  boundary: str = "unbounded"):
         wind = scenario.wind if wind is None else wind
         self.wind = (0.0, 0.0) if wind is None else (float(wind[0]), float(wind[1]))
-        self.shards = [Shard(scenario.layout, shard_index=k, shard_count=int(shard_count), wind=self.wind,
+        layout = roundtrip_layout(scenario.layout)        # the field as a shard gets it over ROS (m -> ft)
+        self.shards = [Shard(layout, shard_index=k, shard_count=int(shard_count), wind=self.wind,
                              backend=backend, boundary=boundary) for k in range(int(shard_count))]
         self.engine = None
         self.statuses: list = []
@@ -33,7 +37,10 @@ class InProcessSwarm:
         engine.attach(self)
 
     def send_broadcast(self, broadcast) -> None:
-        """Fly every share of ``broadcast`` and offer its upload to the engine."""
+        """Fly every share of ``broadcast`` and offer its upload to the engine. The shards get
+        the broadcast as it arrives over ROS (ft -> m -> ft, :func:`bee_agent.wire.roundtrip_broadcast`),
+        so both transports fly bit-identical parameters."""
+        broadcast = roundtrip_broadcast(broadcast)
         for shard in self.shards:
             verdict, params = shard.decide(broadcast)
             if verdict != "fly":                      # pragma: no cover - the engine never repeats a sortie

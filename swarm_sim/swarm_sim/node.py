@@ -148,7 +148,7 @@ class SwarmSimNode(Node):
         """Worker thread: fly the shard's robots and publish the upload."""
         try:
             up = self.shard.fly(b, params)
-            self.upload_pub.publish(upload_to_msg(up))
+            self.upload_pub.publish(upload_to_msg(up, stamp=self.get_clock().now().to_msg()))
             self.flown.append((b.sortie_index, up.visits_per_cell))
             self.get_logger().info(f"sortie {b.sortie_index}: uploaded {up.visits_per_cell.sum():.0f} visits of "
                                    f"{up.robots_flown} robots ({up.wall_time:.2f} s)")

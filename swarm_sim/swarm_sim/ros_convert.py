@@ -14,25 +14,28 @@ from field_world.ros_convert import f64_array, to_numpy
 
 from bee_agent.broadcast import Broadcast
 from bee_agent.upload import Upload
+from bee_agent.wire import broadcast_from_wire
 
 
 def broadcast_from_msg(msg) -> Broadcast:
-    """The :class:`Broadcast` of a ``SortieBroadcast`` message (not validated)."""
-    return Broadcast(
+    """The :class:`Broadcast` (ft) of a ``SortieBroadcast`` message (SI; not validated)."""
+    return broadcast_from_wire(Broadcast(
         experiment_id=str(msg.experiment_id), sortie_index=int(msg.sortie_index),
         sortie_count=int(msg.sortie_count), robot_count=int(msg.robot_count),
         shard_count=int(msg.shard_count), sortie_duration=float(msg.sortie_duration),
         time_step=float(msg.time_step), k_fly=float(msg.k_fly), speed=float(msg.speed),
         diffusion=float(msg.diffusion), hover_rate_per_row=to_numpy(msg.hover_rate_per_row, np.float64),
         beacon_x=float(msg.beacon_x), beacon_y=float(msg.beacon_y), switch_row=int(msg.switch_row),
-        seed=int(msg.seed))
+        seed=int(msg.seed)))
 
 
-def upload_to_msg(up: Upload):
+def upload_to_msg(up: Upload, *, stamp=None):
     """A ``bee_interfaces/VisitUpload`` carrying ``up`` (swarm side)."""
     from bee_interfaces.msg import VisitUpload
 
     msg = VisitUpload()
+    if stamp is not None:
+        msg.header.stamp = stamp
     msg.experiment_id = str(up.experiment_id)
     msg.sortie_index = int(up.sortie_index)
     msg.shard_index = int(up.shard_index)

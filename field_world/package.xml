@@ -9,6 +9,7 @@
 
   <depend>rclpy</depend>
   <depend>nav_msgs</depend>
+  <depend>diagnostic_msgs</depend>
   <depend>rcl_interfaces</depend>
   <depend>bee_interfaces</depend>
   <exec_depend>python3-yaml</exec_depend>

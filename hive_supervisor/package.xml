@@ -9,6 +9,7 @@
 
   <exec_depend>bee_agent</exec_depend>
   <exec_depend>field_world</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

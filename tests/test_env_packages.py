@@ -27,6 +27,7 @@ ROSDEP_KEYS = {
     "rclpy": "rclpy",
     "rcl_interfaces": "rcl_interfaces",
     "nav_msgs": "nav_msgs",
+    "diagnostic_msgs": "diagnostic_msgs",
     "std_msgs": "std_msgs",
     "geometry_msgs": "geometry_msgs",
     "builtin_interfaces": "builtin_interfaces",

@@ -27,7 +27,7 @@ import sys
 from rclpy.node import Node
 
 from .ros_convert import layout_to_msg, occupancy_grid_msg
-from .ros_runtime import ParamSpec, declare_parameters, run_node
+from .ros_runtime import Diagnostics, ParamSpec, declare_parameters, run_node
 from .scenario import load_scenario
 from .topics import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC, OCCUPANCY_TOPIC
 
@@ -55,6 +55,8 @@ class FieldWorldNode(Node):
         self.layout_pub = self.create_publisher(FieldLayoutMsg, LAYOUT_TOPIC, LATCHED_QOS)
         self.occupancy_pub = self.create_publisher(OccupancyGrid, OCCUPANCY_TOPIC, LATCHED_QOS)
         self.service = self.create_service(GetFieldLayout, LAYOUT_SERVICE, self._on_get_layout)
+        self.diagnostics = Diagnostics(self, "field", lambda: (0, f"serving {self.scenario.name!r}", {
+            "cells": self.layout.num_cells, "rows": self.layout.num_rows, "requests_served": self.requests_served}))
 
         self.layout_pub.publish(self._layout_msg)
         self.occupancy_pub.publish(occupancy_grid_msg(self.layout, frame_id=self.config["frame_id"],

@@ -172,3 +172,25 @@ def occupancy_grid_msg(layout: FieldLayout, *, frame_id: str = "field", stamp=No
     msg.info.origin.orientation.w = 1.0
     msg.data = i8_array(occupancy_values(layout))
     return msg
+
+
+# ------------------------------------------------------------------------------------
+# live view: the cumulative visit map
+# ------------------------------------------------------------------------------------
+def visit_map_values(layout: FieldLayout, visits) -> np.ndarray:
+    """int8 (M,) of the visits so far scaled to the target, for ``hive/visit_map``: in a cell
+    with a target ``100 * min(1, visits / target)`` (100 = target reached); elsewhere the
+    visits scaled to the largest target the same way; rounded to the nearest integer."""
+    v = np.asarray(visits, dtype=np.float64).reshape(-1)
+    target = np.asarray(layout.target_visits_per_cell, dtype=np.float64)
+    ref = np.where(target > 0, target, target.max() if target.size and target.max() > 0 else 1.0)
+    frac = np.clip(np.nan_to_num(v / ref, nan=0.0, posinf=1.0), 0.0, 1.0)
+    return np.rint(100.0 * frac).astype(np.int8)
+
+
+def visit_map_msg(layout: FieldLayout, visits, *, frame_id: str = "field", stamp=None):
+    """A ``nav_msgs/OccupancyGrid`` of :func:`visit_map_values` on the field's grid (metres,
+    the same geometry and frame as ``field/occupancy``)."""
+    msg = occupancy_grid_msg(layout, frame_id=frame_id, stamp=stamp)
+    msg.data = i8_array(visit_map_values(layout, visits))
+    return msg

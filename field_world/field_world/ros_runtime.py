@@ -217,3 +217,31 @@ class LayoutClient:
     def _finish(self):
         self._done = True
         self._timer.cancel()
+
+
+class Diagnostics:
+    """``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every ``period`` s: one
+    ``DiagnosticStatus`` named ``<node>: <what>``, from ``report()`` -> ``(level, message,
+    {key: value})`` (level 0 OK, 1 WARN, 2 ERROR), hardware_id = the node's name."""
+
+    def __init__(self, node, what: str, report, period: float = 1.0):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from .topics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+
+        self.node = node
+        self.what = what
+        self.report = report
+        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._timer = node.create_timer(period, self.publish)
+
+    def publish(self):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        level, message, values = self.report()
+        st = DiagnosticStatus(level=bytes([int(level)]), name=f"{self.node.get_name()}: {self.what}",
+                              message=str(message), hardware_id=self.node.get_name(),
+                              values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self._pub.publish(msg)

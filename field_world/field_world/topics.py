@@ -3,7 +3,9 @@
 Everything is reliable (see docs/ROS.md for the reasons):
 
 * ``LATCHED_QOS`` -- keep-last 1, transient-local: the field layout, its occupancy grid, the
-  sortie broadcast (a late shard still gets the current sortie) and the hive's status;
+  sortie broadcast (a late shard still gets the current sortie), the hive's status and its
+  cumulative visit map (``hive/visit_map``, refreshed after every sortie);
+* ``DIAGNOSTICS_QOS`` -- ``/diagnostics`` from every node (keep-last 10, volatile);
 * ``UPLOAD_QOS`` -- keep-all, transient-local: uploads are never dropped, and an upload
   published before the hive's reader matched still arrives.
 """
@@ -16,6 +18,8 @@ OCCUPANCY_TOPIC = "field/occupancy"
 SORTIE_TOPIC = "hive/sortie"
 UPLOAD_TOPIC = "swarm/upload"
 STATUS_TOPIC = "hive/status"
+VISIT_MAP_TOPIC = "hive/visit_map"
+DIAGNOSTICS_TOPIC = "/diagnostics"
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -23,3 +27,7 @@ UPLOAD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityP
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 BROADCAST_QOS = LATCHED_QOS
 STATUS_QOS = LATCHED_QOS
+VISIT_MAP_QOS = LATCHED_QOS
+#: ``/diagnostics``: as diagnostic_updater publishes it (reliable, volatile, keep-last 10)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)

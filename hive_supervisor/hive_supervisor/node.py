@@ -21,10 +21,13 @@ import uuid
 import numpy as np
 from rclpy.node import Node
 
-from field_world.ros_runtime import EXIT_CONFIG, EXIT_FAILED, LayoutClient, ParamSpec, declare_parameters, run_node
+from field_world.ros_convert import visit_map_msg
+from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, Diagnostics, LayoutClient, ParamSpec, declare_parameters,
+                                     run_node)
 from field_world.scenario import load_scenario
 from field_world.units import roundtrip_layout
-from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+from field_world.topics import (BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC,
+                                VISIT_MAP_QOS, VISIT_MAP_TOPIC)
 
 from .experiment import Experiment, Status
 from .planning import strategy_from_settings
@@ -93,6 +96,11 @@ class HiveSupervisorNode(Node):
         self._closing = False
         self.broadcast_pub = self.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
         self.status_pub = self.create_publisher(HiveStatus, STATUS_TOPIC, STATUS_QOS)
+        from nav_msgs.msg import OccupancyGrid
+        self.visit_map_pub = self.create_publisher(OccupancyGrid, VISIT_MAP_TOPIC, VISIT_MAP_QOS)
+        self._last_status = None
+        self._mapped_sorties = -1
+        self.diagnostics = Diagnostics(self, "experiment", self._diagnose)
         self.create_subscription(VisitUpload, UPLOAD_TOPIC, self._on_upload, UPLOAD_QOS)
         self.publish_status(Status(self.experiment_id, "planning", 0, self.scenario.objective.sorties,
                                    message="waiting for the field layout"))
@@ -111,7 +119,24 @@ class HiveSupervisorNode(Node):
 
     def publish_status(self, status: Status):
         if not self._closing:
-            self.status_pub.publish(status_msg(status, stamp=self.get_clock().now().to_msg()))
+            self._last_status = status
+            stamp = self.get_clock().now().to_msg()
+            self.status_pub.publish(status_msg(status, stamp=stamp))
+            self.diagnostics.publish()                                 # a state change shows at once
+            st = self.engine.strategy if self.engine is not None else None
+            flown = sum(r.uploaded_visits is not None for r in st.records) if st is not None else 0
+            if st is not None and flown != self._mapped_sorties:     # the live view: after every sortie
+                self._mapped_sorties = flown
+                self.visit_map_pub.publish(visit_map_msg(self.scenario.layout, st.recorded_visits, stamp=stamp))
+
+    def _diagnose(self):
+        s = self._last_status
+        missing = self.engine.missing_shards() if self.engine is not None and s and s.state == "waiting" else []
+        level = 2 if s and s.state == "failed" else (1 if missing and s and s.state == "waiting" else 0)
+        return level, (s.message if s else "starting"), {
+            "state": s.state if s else "starting", "sortie": s.sortie_index if s else 0,
+            "sorties": s.sortie_count if s else 0, "missing_shards": ",".join(map(str, missing)),
+            "experiment_id": self.experiment_id}
 
     def _on_upload(self, msg):
         up = upload_from_msg(msg)

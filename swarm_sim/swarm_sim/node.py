@@ -40,7 +40,7 @@ import threading
 from rclpy.node import Node
 
 from bee_agent.broadcast import FLY, BroadcastRejected
-from field_world.ros_runtime import EXIT_FAILED, LayoutClient, ParamSpec, declare_parameters, run_node
+from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, ParamSpec, declare_parameters, run_node
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .ros_convert import broadcast_from_msg, upload_to_msg
@@ -82,6 +82,7 @@ class SwarmSimNode(Node):
         self.shard: Shard | None = None
         self.exit_code = None             # set to 1 when the layout never comes
         self.flown: list = []             # (sortie_index, visits) of every sortie uploaded, in order
+        self.last_robots = 0              # robots flown in the last sortie
         self.rejected: list = []          # (field, reason) of every rejected broadcast
         self.ignored: list = []           # reasons of every ignored (duplicate/stale) broadcast
         self._lock = threading.Lock()
@@ -92,6 +93,7 @@ class SwarmSimNode(Node):
         self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
                                           timeout=cfg["layout_timeout"])
         self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.diagnostics = Diagnostics(self, f"shard {self.shard_index} of {self.shard_count}", self._diagnose)
         self.get_logger().info(f"shard {self.shard_index} of {self.shard_count}: wind {self.wind}, backend "
                                f"{cfg['backend']}; waiting for the field layout on {self.layout_client.service}")
 
@@ -100,6 +102,13 @@ class SwarmSimNode(Node):
         """True while a sortie is queued or being simulated."""
         with self._lock:
             return self._pending > 0
+
+    def _diagnose(self):
+        last = self.flown[-1][0] if self.flown else 0
+        level = 0 if self.shard is not None else 1
+        return level, ("flying" if self.busy else "idle") if self.shard is not None else "waiting for the layout", {
+            "last_sortie": last, "robots": self.last_robots, "rejected_messages": len(self.rejected),
+            "ignored_messages": len(self.ignored), "wind_x": self.wind[0], "wind_y": self.wind[1]}
 
     def _on_parameters_set(self, params):
         """A new wind (accepted by the descriptors' type and range) flies from the next sortie."""
@@ -149,6 +158,7 @@ class SwarmSimNode(Node):
         try:
             up = self.shard.fly(b, params)
             self.upload_pub.publish(upload_to_msg(up, stamp=self.get_clock().now().to_msg()))
+            self.last_robots = up.robots_flown
             self.flown.append((b.sortie_index, up.visits_per_cell))
             self.get_logger().info(f"sortie {b.sortie_index}: uploaded {up.visits_per_cell.sum():.0f} visits of "
                                    f"{up.robots_flown} robots ({up.wall_time:.2f} s)")

@@ -19,6 +19,8 @@ import sys
 import threading
 import time
 
+from .param_spec import ParamSpec, check_choice  # noqa: F401  (ParamSpec: re-exported for the nodes)
+
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_CONFIG = 2
@@ -83,18 +85,6 @@ def exit_watchdog(code: int, seconds: float = 3.0, name: str = "node") -> thread
     return timer
 
 
-class ParamSpec:
-    """How a node parameter is declared: a description (with its unit), an inclusive range
-    ``(lo, hi)`` for a number, the allowed ``choices`` for a string, and whether it may change
-    while the node runs (``read_only=False``; default: it cannot)."""
-
-    def __init__(self, description: str, *, range=None, choices=None, read_only: bool = True):
-        self.description = description
-        self.range = range
-        self.choices = tuple(choices) if choices else None
-        self.read_only = read_only
-
-
 def _descriptor(name, default, spec):
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
@@ -111,15 +101,6 @@ def _descriptor(name, default, spec):
     if spec and spec.choices:
         d.additional_constraints = "one of: " + ", ".join(spec.choices)
     return d
-
-
-def check_choice(name, value, specs) -> str | None:
-    """The reason ``value`` is not allowed for parameter ``name`` (a string outside its
-    ``choices``), or None."""
-    spec = (specs or {}).get(name)
-    if spec and spec.choices and value not in spec.choices:
-        return f"{name}: expected one of {', '.join(spec.choices)}, got {value!r}"
-    return None
 
 
 def declare_parameters(node, defaults: dict, specs: dict | None = None) -> dict:

@@ -22,7 +22,7 @@ import numpy as np
 from rclpy.node import Node
 
 from field_world.ros_convert import visit_map_msg
-from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, Diagnostics, LayoutClient, ParamSpec, declare_parameters,
+from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters,
                                      run_node)
 from field_world.scenario import load_scenario
 from field_world.units import roundtrip_layout
@@ -30,44 +30,18 @@ from field_world.topics import (BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_
                                 VISIT_MAP_QOS, VISIT_MAP_TOPIC)
 
 from .experiment import Experiment, Status
+from .parameters import DEFAULT_NODE_BUDGET, SPECS
 from .planning import strategy_from_settings
 from .results import write_experiment_files
 from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
 from .uploads import DUPLICATE, UploadRejected
 
-#: Planner budget (macro evaluations per plan call) the node uses when ``budget`` is 0:
-#: sized so that the built-in wind scenario's 5 closed-loop sorties finish well within
-#: 5 minutes on a 2-core machine (see docs/ROS.md).
-DEFAULT_NODE_BUDGET = 1500
 
 DEFAULTS = {
     "scenario": "wind", "strategy": "", "optimizer": "", "budget": 0, "seed": 0, "wind_estimation": False,
     "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0,
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True,
-}
-_BIG = 2**31 - 1
-#: Descriptors (``ros2 param describe``); every hive parameter is read-only (fixed for a run).
-SPECS = {
-    "scenario": ParamSpec("built-in scenario name or scenario YAML path (field_world must serve the same field)"),
-    "strategy": ParamSpec("open | closed (empty: the scenario's objective.strategy)"),
-    "optimizer": ParamSpec("the planner's optimiser, adjoint | metropolis (empty: its default)"),
-    "budget": ParamSpec(f"macro evaluations per plan call (0: {DEFAULT_NODE_BUDGET})", range=(0, _BIG)),
-    "seed": ParamSpec("planner seed and the swarm's base RNG seed (broadcast)", range=(0, 2**63 - 1)),
-    "wind_estimation": ParamSpec("closed loop: fit the unknown wind to the uploads and plan with it"),
-    "scheme": ParamSpec("macro-model rate scheme: paper | upwind | upwind-corrected | fine"),
-    "accounting": ParamSpec("multi-sortie accounting: cumulative | paper-eq17"),
-    "horizon": ParamSpec("closed loop: single (the paper) | remaining (receding horizon)"),
-    "target_margin": ParamSpec("plan against the targets raised by this fraction", range=(0.0, 10.0)),
-    "shard_count": ParamSpec("K, number of swarm_sim shards that upload each sortie", range=(1, 9999)),
-    "sortie_timeout": ParamSpec("from a broadcast until every shard's upload must be in [s]", range=(0.001, 86400.0)),
-    "layout_timeout": ParamSpec("waiting for field_world's layout service [s]", range=(0.1, 86400.0)),
-    "out_dir": ParamSpec("folder for the result files (empty: none)"),
-    "experiment_id": ParamSpec("experiment id (empty: <scenario>-seed<seed>-<random>)"),
-    "robots": ParamSpec("override N, robots in the swarm (0: the scenario's)", range=(0, _BIG)),
-    "sortie_duration": ParamSpec("override t_s, duration of a sortie [s] (0: the scenario's)", range=(0.0, 1e6)),
-    "sorties": ParamSpec("override beta, number of sorties (0: the scenario's)", range=(0, 100000)),
-    "plots": ParamSpec("write trace.png and visits.png into out_dir"),
 }
 
 

@@ -40,30 +40,15 @@ import threading
 from rclpy.node import Node
 
 from bee_agent.broadcast import FLY, BroadcastRejected
-from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, ParamSpec, declare_parameters, run_node
+from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters, run_node
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .ros_convert import broadcast_from_msg, upload_to_msg
-from .micro import BACKENDS, BOUNDARIES
+from .parameters import SPECS
 from .shard import Shard, check_shard_settings
 
 DEFAULTS = {"shard_index": 0, "shard_count": 1, "wind_x": 1.0, "wind_y": -2.0, "backend": "auto",
             "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0}
-#: Descriptors (``ros2 param describe``): only the wind may change while the node runs; a new
-#: wind takes effect from the next sortie.
-SPECS = {
-    "shard_index": ParamSpec("k, 0-based index of this shard (< shard_count)", range=(0, 9998)),
-    "shard_count": ParamSpec("K, number of shards sharing the robots (the hive's shard_count)", range=(1, 9999)),
-    "wind_x": ParamSpec("x component of the wind the robots feel [ft/s]; can change between sorties",
-                        range=(-1000.0, 1000.0), read_only=False),
-    "wind_y": ParamSpec("y component of the wind the robots feel [ft/s]; can change between sorties",
-                        range=(-1000.0, 1000.0), read_only=False),
-    "backend": ParamSpec("micro-model kernel (bit-identical results)", choices=BACKENDS),
-    "boundary": ParamSpec("micro-model domain boundary", choices=BOUNDARIES),
-    "experiment_id": ParamSpec("follow only this experiment (empty: the first one broadcast)"),
-    "layout_timeout": ParamSpec("give up (exit 1) when field_world has not answered by then [s]",
-                                range=(0.1, 86400.0)),
-}
 
 
 class SwarmSimNode(Node):

@@ -1,0 +1,33 @@
+"""Descriptors of hive_supervisor_node's parameters (``ros2 param describe``): type (the
+default's, in :data:`hive_supervisor.node.DEFAULTS`), description with the unit, range.
+Every hive parameter is read-only (fixed for a run)."""
+
+from field_world.param_spec import ParamSpec
+
+#: Planner budget (macro evaluations per plan call) the node uses when ``budget`` is 0: sized so
+#: that the built-in wind scenario's 5 closed-loop sorties finish well within 5 minutes on a
+#: 2-core machine (see docs/ROS.md).
+DEFAULT_NODE_BUDGET = 1500
+_BIG = 2**31 - 1
+#: Descriptors (``ros2 param describe``); every hive parameter is read-only (fixed for a run).
+SPECS = {
+    "scenario": ParamSpec("built-in scenario name or scenario YAML path (field_world must serve the same field)"),
+    "strategy": ParamSpec("open | closed (empty: the scenario's objective.strategy)"),
+    "optimizer": ParamSpec("the planner's optimiser, adjoint | metropolis (empty: its default)"),
+    "budget": ParamSpec(f"macro evaluations per plan call (0: {DEFAULT_NODE_BUDGET})", range=(0, _BIG)),
+    "seed": ParamSpec("planner seed and the swarm's base RNG seed (broadcast)", range=(0, 2**63 - 1)),
+    "wind_estimation": ParamSpec("closed loop: fit the unknown wind to the uploads and plan with it"),
+    "scheme": ParamSpec("macro-model rate scheme: paper | upwind | upwind-corrected | fine"),
+    "accounting": ParamSpec("multi-sortie accounting: cumulative | paper-eq17"),
+    "horizon": ParamSpec("closed loop: single (the paper) | remaining (receding horizon)"),
+    "target_margin": ParamSpec("plan against the targets raised by this fraction", range=(0.0, 10.0)),
+    "shard_count": ParamSpec("K, number of swarm_sim shards that upload each sortie", range=(1, 9999)),
+    "sortie_timeout": ParamSpec("from a broadcast until every shard's upload must be in [s]", range=(0.001, 86400.0)),
+    "layout_timeout": ParamSpec("waiting for field_world's layout service [s]", range=(0.1, 86400.0)),
+    "out_dir": ParamSpec("folder for the result files (empty: none)"),
+    "experiment_id": ParamSpec("experiment id (empty: <scenario>-seed<seed>-<random>)"),
+    "robots": ParamSpec("override N, robots in the swarm (0: the scenario's)", range=(0, _BIG)),
+    "sortie_duration": ParamSpec("override t_s, duration of a sortie [s] (0: the scenario's)", range=(0.0, 1e6)),
+    "sorties": ParamSpec("override beta, number of sorties (0: the scenario's)", range=(0, 100000)),
+    "plots": ParamSpec("write trace.png and visits.png into out_dir"),
+}

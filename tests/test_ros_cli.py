@@ -1,7 +1,7 @@
 """The system driven as a ROS 2 user drives it, only through `ros2` commands (issue 11,
 items 1, 3, 4 and 8): `ros2 pkg executables`, `ros2 run` of every node, `ros2 topic echo
 --once` of the latched topics, `ros2 param describe` of every parameter, a refused
-`ros2 param set` of the wrong type, and `ros2 launch pollinate experiment.launch.py` on the
+`ros2 param set` of the wrong type, `ros2 lifecycle` transitions of a shard, and `ros2 launch pollinate experiment.launch.py` on the
 small scenario with 2 shards (exit 0, results written, no process left; a failing hive makes
 it exit 1).
 
@@ -192,3 +192,27 @@ def test_ros2_launch_exits_1_when_the_hive_fails(env, tmp_path):
                           capture_output=True, text=True, timeout=90, start_new_session=True, cwd="/")
     assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-2000:]
     assert "hive_supervisor_node exited with code" in proc.stdout + proc.stderr
+
+
+@pytest.mark.system
+def test_ros2_lifecycle_transitions_of_a_shard(env, tmp_path):
+    """A shard started with autostart:=false is driven through its states by `ros2 lifecycle`."""
+    procs = {
+        "field": start(env, tmp_path / "field.log", "field_world", "field_world_node", "--ros-args",
+                       "-p", f"scenario:={SMALL}"),
+        "swarm": start(env, tmp_path / "swarm.log", "swarm_sim", "swarm_sim_node", "--ros-args",
+                       "-r", "__node:=swarm_sim_0", "-p", "autostart:=false"),
+    }
+    try:
+        assert "unconfigured" in ros2(env, "lifecycle", "get", "/swarm_sim_0").stdout
+        for transition, state in (("configure", "inactive"), ("activate", "active"), ("deactivate", "inactive")):
+            out = ros2(env, "lifecycle", "set", "/swarm_sim_0", transition).stdout
+            assert "Transitioning successful" in out, out
+            assert ros2(env, "lifecycle", "get", "/swarm_sim_0").stdout.startswith(state), state
+        assert "/swarm_sim_0" in ros2(env, "lifecycle", "nodes").stdout
+        wait_for(lambda: "listening on hive/sortie" in (tmp_path / "swarm.log").read_text(), 30, "the layout")
+    finally:
+        codes = {name: stop(p) for name, p in procs.items()}
+        ros2(env, "daemon", "stop", check=False)
+    assert codes == {"field": 0, "swarm": 0}, codes
+    assert all(group_gone(p.pid) for p in procs.values())

@@ -10,7 +10,9 @@ result files; empty = nowhere), ``wind_estimation`` (true/false), and the quick-
 ``robots`` (N), ``sortie_duration`` (t_s, s), ``sorties`` (beta), ``budget`` (macro evaluations
 per plan; 0 = each setting's default). Each node reads its parameter file from
 ``share/<pkg>/config``; the shards get the scenario's wind (the hive never sees it), named
-``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them.
+``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them. The shards are
+lifecycle nodes started with ``autostart:=false``; launch configures each and activates it once
+it is inactive (``ros2 lifecycle set /swarm_sim_k deactivate`` then takes one out of service).
 
 When the hive exits, everything else is shut down (SIGINT, then launch's SIGTERM/SIGKILL
 escalation). The exit status of ``ros2 launch`` says whether the hive succeeded: 0 when it
@@ -27,7 +29,7 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
 
 ARGUMENTS = [
     ("scenario", "wind", "built-in scenario name (uniform, nonuniform, wind) or scenario YAML path"),
@@ -74,6 +76,11 @@ def _bool(name, text):
 
 
 def _nodes(context):
+    from launch.events import matches_action
+    from launch_ros.event_handlers import OnStateTransition
+    from launch_ros.events.lifecycle import ChangeState
+    from lifecycle_msgs.msg import Transition
+
     from field_world.scenario import load_scenario
 
     arg = {name: context.launch_configurations[name] for name, _, _ in ARGUMENTS}
@@ -94,10 +101,21 @@ def _nodes(context):
         os.makedirs(out_dir, exist_ok=True)
     field = Node(package="field_world", executable="field_world_node", name="field_world_node", output="screen",
                  parameters=[_config("field_world"), {"scenario": scenario}], cwd=cwd)
-    swarm = [Node(package="swarm_sim", executable="swarm_sim_node", name=f"swarm_sim_{k}", output="screen",
-                  parameters=[_config("swarm_sim"), {"shard_index": k, "shard_count": shards,
-                                                     "wind_x": float(wind[0]), "wind_y": float(wind[1])}], cwd=cwd)
+    # the shards are managed nodes: launch drives configure, then activate, through their lifecycle services
+    swarm = [LifecycleNode(package="swarm_sim", executable="swarm_sim_node", name=f"swarm_sim_{k}", namespace="",
+                           output="screen", cwd=cwd,
+                           parameters=[_config("swarm_sim"), {"shard_index": k, "shard_count": shards,
+                                                              "wind_x": float(wind[0]), "wind_y": float(wind[1]),
+                                                              "autostart": False}])
              for k in range(shards)]
+    transitions = []
+    for shard in swarm:
+        transitions += [
+            RegisterEventHandler(OnStateTransition(target_lifecycle_node=shard, goal_state="inactive", entities=[
+                EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(shard),
+                                            transition_id=Transition.TRANSITION_ACTIVATE))])),
+            EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(shard),
+                                        transition_id=Transition.TRANSITION_CONFIGURE))]
     hive = Node(package="hive_supervisor", executable="hive_supervisor_node", name="hive_supervisor_node",
                 output="screen", parameters=[_config("hive_supervisor"), hive_params], cwd=cwd)
 
@@ -107,7 +125,7 @@ def _nodes(context):
         return [LogInfo(msg="hive_supervisor_node exited with code 0; shutting the experiment down"),
                 EmitEvent(event=Shutdown(reason="the hive finished"))]
 
-    return [field, *swarm, hive,
+    return [field, *swarm, *transitions, hive,
             RegisterEventHandler(OnProcessExit(target_action=hive, on_exit=_hive_exited))]
 
 

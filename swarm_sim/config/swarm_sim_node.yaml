@@ -12,3 +12,4 @@
     boundary: unbounded     # unbounded (the paper) | absorbing
     experiment_id: ""       # follow only this experiment ("" = the first one broadcast)
     layout_timeout: 60.0    # [s] give up (exit 1) if field_world does not answer by then
+    autostart: true         # configure + activate at start (false: `ros2 lifecycle set <node> configure|activate`)

@@ -1,4 +1,6 @@
-"""swarm_sim_node: one simulator shard of the robot swarm on DDS (a :class:`swarm_sim.shard.Shard`).
+"""swarm_sim_node: one simulator shard of the robot swarm on DDS (a :class:`swarm_sim.shard.Shard`),
+a lifecycle node: ``configure`` asks for the layout, ``activate`` flies broadcasts, ``deactivate``
+holds them (``autostart``, default true, does the first two itself; see docs/ROS.md).
 
 The shard knows only what a real swarm would: the field layout (asked from
 field_world's ``field/get_layout`` service at start-up, never read from a scenario
@@ -37,7 +39,7 @@ import concurrent.futures
 import sys
 import threading
 
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from bee_agent.broadcast import FLY, BroadcastRejected
 from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters, run_node
@@ -48,11 +50,11 @@ from .parameters import SPECS
 from .shard import Shard, check_shard_settings
 
 DEFAULTS = {"shard_index": 0, "shard_count": 1, "wind_x": 1.0, "wind_y": -2.0, "backend": "auto",
-            "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0}
+            "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0, "autostart": True}
 
 
-class SwarmSimNode(Node):
-    """One simulator shard (see the module docstring)."""
+class SwarmSimNode(LifecycleNode):
+    """One simulator shard (see the module docstring), a managed (lifecycle) node."""
 
     def __init__(self, *, context=None, node_name: str = "swarm_sim_node", parameter_overrides=None, **kw):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [], **kw)
@@ -74,13 +76,38 @@ class SwarmSimNode(Node):
         self._pending = 0                 # sorties queued or running in the worker
         self._worker = concurrent.futures.ThreadPoolExecutor(max_workers=1,
                                                              thread_name_prefix=f"shard{self.shard_index}")
-        self.upload_pub = self.create_publisher(VisitUpload, UPLOAD_TOPIC, UPLOAD_QOS)
-        self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
-                                          timeout=cfg["layout_timeout"])
+        self._VisitUpload = VisitUpload
+        self.active = False               # lifecycle state active: broadcasts are flown
+        self._held = None                 # the last broadcast that came while inactive
+        self.layout_client = None
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.diagnostics = Diagnostics(self, f"shard {self.shard_index} of {self.shard_count}", self._diagnose)
+        if cfg["autostart"]:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # ------------------------------------------------------------ lifecycle
+    def on_configure(self, state):
+        """unconfigured -> inactive: the upload publisher, and the layout asked from field_world."""
+        self.upload_pub = self.create_publisher(self._VisitUpload, UPLOAD_TOPIC, UPLOAD_QOS)
+        self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
+                                          timeout=self.config["layout_timeout"])
         self.get_logger().info(f"shard {self.shard_index} of {self.shard_count}: wind {self.wind}, backend "
-                               f"{cfg['backend']}; waiting for the field layout on {self.layout_client.service}")
+                               f"{self.config['backend']}; waiting for the field layout on {self.layout_client.service}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        """inactive -> active: broadcasts are flown again, first the one held while inactive."""
+        self.active = True
+        held, self._held = self._held, None
+        if held is not None:
+            self._on_broadcast(held)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        """active -> inactive: out of service; a sortie in flight still uploads, a new broadcast waits."""
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
 
     @property
     def busy(self) -> bool:
@@ -119,6 +146,9 @@ class SwarmSimNode(Node):
         self._worker.submit(self._run_logged, self.shard.warm_up, "micro-model warm-up")
 
     def _on_broadcast(self, msg):
+        if not self.active:                    # held (no state change) until the shard is activated again
+            self._held = msg
+            return self.get_logger().info("broadcast held: this shard is inactive (ros2 lifecycle set ... activate)")
         b = broadcast_from_msg(msg)
         try:
             verdict, detail = self.shard.decide(b)

@@ -1,4 +1,4 @@
-"""``pollinate``: the offline tools (layout, evaluate, compare, optimize, reproduce, bench).
+"""``pollinate``: the offline tools (layout, evaluate, compare, optimize, reproduce, bench, animate).
 
 Each subcommand is a module of this package with ``add_parser(subparsers)`` and
 ``run(args) -> int``. A bad option or input file ends with one line naming it and
@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("layout", "evaluate", "compare", "optimize", "reproduce", "bench")
+SUBCOMMANDS = ("layout", "evaluate", "compare", "optimize", "reproduce", "bench", "animate")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,6 +19,8 @@ import sys
 import threading
 import time
 
+from .param_spec import ParamSpec, check_choice  # noqa: F401  (ParamSpec: re-exported for the nodes)
+
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_CONFIG = 2
@@ -118,18 +120,6 @@ def exit_watchdog(code: int, seconds: float = 3.0, name: str = "node") -> thread
     return timer
 
 
-class ParamSpec:
-    """How a node parameter is declared: a description (with its unit), an inclusive range
-    ``(lo, hi)`` for a number, the allowed ``choices`` for a string, and whether it may change
-    while the node runs (``read_only=False``; default: it cannot)."""
-
-    def __init__(self, description: str, *, range=None, choices=None, read_only: bool = True):
-        self.description = description
-        self.range = range
-        self.choices = tuple(choices) if choices else None
-        self.read_only = read_only
-
-
 def _descriptor(name, default, spec):
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
@@ -146,15 +136,6 @@ def _descriptor(name, default, spec):
     if spec and spec.choices:
         d.additional_constraints = "one of: " + ", ".join(spec.choices)
     return d
-
-
-def check_choice(name, value, specs) -> str | None:
-    """The reason ``value`` is not allowed for parameter ``name`` (a string outside its
-    ``choices``), or None."""
-    spec = (specs or {}).get(name)
-    if spec and spec.choices and value not in spec.choices:
-        return f"{name}: expected one of {', '.join(spec.choices)}, got {value!r}"
-    return None
 
 
 def declare_parameters(node, defaults: dict, specs: dict | None = None) -> dict:
@@ -253,3 +234,31 @@ class LayoutClient:
     def _finish(self):
         self._done = True
         self._timer.cancel()
+
+
+class Diagnostics:
+    """``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every ``period`` s: one
+    ``DiagnosticStatus`` named ``<node>: <what>``, from ``report()`` -> ``(level, message,
+    {key: value})`` (level 0 OK, 1 WARN, 2 ERROR), hardware_id = the node's name."""
+
+    def __init__(self, node, what: str, report, period: float = 1.0):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from .topics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+
+        self.node = node
+        self.what = what
+        self.report = report
+        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._timer = node.create_timer(period, self.publish)
+
+    def publish(self):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        level, message, values = self.report()
+        st = DiagnosticStatus(level=bytes([int(level)]), name=f"{self.node.get_name()}: {self.what}",
+                              message=str(message), hardware_id=self.node.get_name(),
+                              values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self._pub.publish(msg)

@@ -79,7 +79,7 @@ FAILED = "failed"
 
 #: ``HiveStatus.state`` values: ``broadcast`` while planning and sending sortie ``j``,
 #: ``waiting`` for its uploads, then ``done`` or ``failed``.
-STATUS_STATES = ("broadcast", "waiting", "done", "failed")
+STATUS_STATES = ("planning", "waiting", "done", "failed")
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -474,7 +474,7 @@ class Experiment:
     def _plan_and_broadcast(self):
         st = self.strategy
         j = st.sortie_index
-        self._status("broadcast", f"planning sortie {j}")
+        self._status("planning", f"planning sortie {j}")
         t0 = time.perf_counter()
         planned_before = len(st.records)
         params = st.next_sortie()

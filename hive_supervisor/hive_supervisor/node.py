@@ -5,7 +5,7 @@ builds the strategy (:func:`hive_supervisor.planning.strategy_from_settings`, th
 ``pollinate optimize`` drives in process) and an :class:`hive_supervisor.experiment.Experiment`
 whose sortie loop runs in a driver thread: broadcasts out on ``hive/sortie``, uploads from
 ``swarm/upload`` into the engine (a bad one is logged naming the field), status on
-``hive/status`` (``broadcast`` while planning and sending sortie ``j``, ``waiting``,
+``hive/status`` (``planning`` while planning sortie ``j``, ``waiting`` once it is broadcast,
 ``done``, ``failed``). At the end it writes the result files and the run log
 (``ros_run.json``, ``sorties.tsv``) into ``out_dir`` and exits 0 (done) or 1 (a sortie
 timed out naming the missing shards, no layout, a planning error). It never learns the
@@ -31,22 +31,22 @@ import numpy as np
 from rclpy.node import Node
 
 from bee_agent.checks import check_run_settings
-from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, SIGNAL_EXIT_CODES, LayoutClient, ParamSpec,
+from field_world.ros_convert import visit_map_msg
+from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, SIGNAL_EXIT_CODES, Diagnostics, LayoutClient,
                                      declare_parameters, run_node)
 from field_world.scenario import load_scenario
-from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+from field_world.units import roundtrip_layout
+from field_world.topics import (BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC,
+                                VISIT_MAP_QOS, VISIT_MAP_TOPIC)
 
 from .experiment import Experiment, Status
 from .journal import open_journal
+from .parameters import DEFAULT_NODE_BUDGET, RESUME_SPECS, SPECS
 from .planning import strategy_from_settings
 from .results import write_experiment_files
 from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
 from .uploads import DUPLICATE, UploadRejected
 
-#: Planner budget (macro evaluations per plan call) the node uses when ``budget`` is 0:
-#: sized so that the built-in wind scenario's 5 closed-loop sorties finish well within
-#: 5 minutes on a 2-core machine (see docs/ROS.md).
-DEFAULT_NODE_BUDGET = 1500
 
 DEFAULTS = {
     "scenario": "wind", "strategy": "", "optimizer": "", "budget": 0, "seed": 0, "wind_estimation": False,
@@ -54,34 +54,9 @@ DEFAULTS = {
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True,
 }
-_BIG = 2**31 - 1
-#: Descriptors (``ros2 param describe``); every hive parameter is read-only (fixed for a run).
-SPECS = {
-    "scenario": ParamSpec("built-in scenario name or scenario YAML path (field_world must serve the same field)"),
-    "strategy": ParamSpec("open | closed (empty: the scenario's objective.strategy)"),
-    "optimizer": ParamSpec("the planner's optimiser, adjoint | metropolis (empty: its default)"),
-    "budget": ParamSpec(f"macro evaluations per plan call (0: {DEFAULT_NODE_BUDGET})", range=(0, _BIG)),
-    "seed": ParamSpec("planner seed and the swarm's base RNG seed (broadcast)", range=(0, 2**63 - 1)),
-    "wind_estimation": ParamSpec("closed loop: fit the unknown wind to the uploads and plan with it"),
-    "scheme": ParamSpec("macro-model rate scheme: paper | upwind | upwind-corrected | fine"),
-    "accounting": ParamSpec("multi-sortie accounting: cumulative | paper-eq17"),
-    "horizon": ParamSpec("closed loop: single (the paper) | remaining (receding horizon)"),
-    "target_margin": ParamSpec("plan against the targets raised by this fraction", range=(0.0, 10.0)),
-    "shard_count": ParamSpec("K, number of swarm_sim shards that upload each sortie", range=(1, 9999)),
-    "sortie_timeout": ParamSpec("from a broadcast until every shard's upload must be in [s]", range=(0.001, 86400.0)),
-    "layout_timeout": ParamSpec("waiting for field_world's layout service [s]", range=(0.1, 86400.0)),
-    "out_dir": ParamSpec("folder for the result files (empty: none)"),
-    "experiment_id": ParamSpec("experiment id (empty: <scenario>-seed<seed>-<random>)"),
-    "robots": ParamSpec("override N, robots in the swarm (0: the scenario's)", range=(0, _BIG)),
-    "sortie_duration": ParamSpec("override t_s, duration of a sortie [s] (0: the scenario's)", range=(0.0, 1e6)),
-    "sorties": ParamSpec("override beta, number of sorties (0: the scenario's)", range=(0, 100000)),
-    "plots": ParamSpec("write trace.png and visits.png into out_dir"),
-}
 
 #: Resume parameters: ``fresh`` starts over in ``out_dir`` (old files moved aside, never deleted).
 RESUME_DEFAULTS = {"fresh": False}
-RESUME_SPECS = {"fresh": ParamSpec("start over in out_dir, moving its earlier files into previous-<timestamp>/ "
-                                   "(default: resume from the journal there)")}
 
 #: Uploads held while the engine does not exist yet (a restarted hive gets the shards' history).
 EARLY_UPLOADS_MAX = 4096
@@ -116,8 +91,13 @@ class HiveSupervisorNode(Node):
         self._closing = False
         self.broadcast_pub = self.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
         self.status_pub = self.create_publisher(HiveStatus, STATUS_TOPIC, STATUS_QOS)
+        from nav_msgs.msg import OccupancyGrid
+        self.visit_map_pub = self.create_publisher(OccupancyGrid, VISIT_MAP_TOPIC, VISIT_MAP_QOS)
+        self._last_status = None
+        self._mapped_sorties = -1
+        self.diagnostics = Diagnostics(self, "experiment", self._diagnose)
         self.create_subscription(VisitUpload, UPLOAD_TOPIC, self._on_upload, UPLOAD_QOS)
-        self.publish_status(Status(self.experiment_id, "broadcast", 0, self.scenario.objective.sorties,
+        self.publish_status(Status(self.experiment_id, "planning", 0, self.scenario.objective.sorties,
                                    message="waiting for the field layout"))
         self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._end,
                                           timeout=cfg["layout_timeout"])
@@ -132,18 +112,40 @@ class HiveSupervisorNode(Node):
         self._publish(self.broadcast_pub, lambda: broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg()))
 
     def publish_status(self, status: Status):
-        self._publish(self.status_pub, lambda: status_msg(status))
-
-    def _publish(self, pub, make_msg):
-        """Publish unless the node is closing or a signal shut the context down (then the
-        interrupt path ends the run; a publish racing that shutdown is not a failure)."""
-        if self._closing or not self.context.ok():
+        self._last_status = status
+        stamp = self.get_clock().now().to_msg()
+        if not self._publish(self.status_pub, lambda: status_msg(status, stamp=stamp)):
             return
+        self.diagnostics.publish()                                 # a state change shows at once
+        st = self.engine.strategy if self.engine is not None else None
+        flown = sum(r.uploaded_visits is not None for r in st.records) if st is not None else 0
+        if st is not None and flown != self._mapped_sorties:     # the live view: after every sortie
+            self._mapped_sorties = flown
+            self._publish(self.visit_map_pub, lambda: visit_map_msg(self.scenario.layout, st.recorded_visits,
+                                                                    stamp=stamp))
+
+    def _publish(self, pub, make_msg) -> bool:
+        """Publish unless the node is closing or a signal shut the context down (then the
+        interrupt path ends the run; a publish racing that shutdown is not a failure).
+        Returns whether it published."""
+        if self._closing or not self.context.ok():
+            return False
         try:
             pub.publish(make_msg())
         except Exception:
             if self.context.ok():
                 raise
+            return False
+        return True
+
+    def _diagnose(self):
+        s = self._last_status
+        missing = self.engine.missing_shards() if self.engine is not None and s and s.state == "waiting" else []
+        level = 2 if s and s.state == "failed" else (1 if missing and s and s.state == "waiting" else 0)
+        return level, (s.message if s else "starting"), {
+            "state": s.state if s else "starting", "sortie": s.sortie_index if s else 0,
+            "sorties": s.sortie_count if s else 0, "missing_shards": ",".join(map(str, missing)),
+            "experiment_id": self.experiment_id}
 
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
@@ -168,7 +170,7 @@ class HiveSupervisorNode(Node):
     # ------------------------------------------------------------ the experiment
     def _on_layout(self, layout):
         sc, cfg = self.scenario, self.config
-        if not layout.same_as(sc.layout):
+        if not layout.same_as(roundtrip_layout(sc.layout)):     # the field as it crosses the wire (m)
             return self._end(f"the layout served ({layout.nx} x {layout.ny} cells, Q={layout.num_rows}) is not the "
                              f"field of scenario {sc.name!r} ({sc.layout.nx} x {sc.layout.ny}, "
                              f"Q={sc.layout.num_rows}); start field_world with the same scenario", EXIT_CONFIG)

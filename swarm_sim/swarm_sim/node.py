@@ -1,4 +1,6 @@
-"""swarm_sim_node: one simulator shard of the robot swarm on DDS (a :class:`swarm_sim.shard.Shard`).
+"""swarm_sim_node: one simulator shard of the robot swarm on DDS (a :class:`swarm_sim.shard.Shard`),
+a lifecycle node: ``configure`` asks for the layout, ``activate`` flies broadcasts, ``deactivate``
+holds them (``autostart``, default true, does the first two itself; see docs/ROS.md).
 
 The shard knows only what a real swarm would: the field layout (asked from
 field_world's ``field/get_layout`` service at start-up, never read from a scenario
@@ -37,37 +39,22 @@ import concurrent.futures
 import sys
 import threading
 
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from bee_agent.broadcast import FLY, BroadcastRejected
-from field_world.ros_runtime import EXIT_FAILED, LayoutClient, ParamSpec, declare_parameters, run_node
+from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters, run_node
 from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
 
 from .ros_convert import broadcast_from_msg, upload_to_msg
-from .micro import BACKENDS, BOUNDARIES
+from .parameters import SPECS
 from .shard import Shard, check_shard_settings
 
 DEFAULTS = {"shard_index": 0, "shard_count": 1, "wind_x": 1.0, "wind_y": -2.0, "backend": "auto",
-            "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0}
-#: Descriptors (``ros2 param describe``): only the wind may change while the node runs; a new
-#: wind takes effect from the next sortie.
-SPECS = {
-    "shard_index": ParamSpec("k, 0-based index of this shard (< shard_count)", range=(0, 9998)),
-    "shard_count": ParamSpec("K, number of shards sharing the robots (the hive's shard_count)", range=(1, 9999)),
-    "wind_x": ParamSpec("x component of the wind the robots feel [ft/s]; can change between sorties",
-                        range=(-1000.0, 1000.0), read_only=False),
-    "wind_y": ParamSpec("y component of the wind the robots feel [ft/s]; can change between sorties",
-                        range=(-1000.0, 1000.0), read_only=False),
-    "backend": ParamSpec("micro-model kernel (bit-identical results)", choices=BACKENDS),
-    "boundary": ParamSpec("micro-model domain boundary", choices=BOUNDARIES),
-    "experiment_id": ParamSpec("follow only this experiment (empty: the first one broadcast)"),
-    "layout_timeout": ParamSpec("give up (exit 1) when field_world has not answered by then [s]",
-                                range=(0.1, 86400.0)),
-}
+            "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0, "autostart": True}
 
 
-class SwarmSimNode(Node):
-    """One simulator shard (see the module docstring)."""
+class SwarmSimNode(LifecycleNode):
+    """One simulator shard (see the module docstring), a managed (lifecycle) node."""
 
     def __init__(self, *, context=None, node_name: str = "swarm_sim_node", parameter_overrides=None, **kw):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [], **kw)
@@ -82,24 +69,58 @@ class SwarmSimNode(Node):
         self.shard: Shard | None = None
         self.exit_code = None             # set to 1 when the layout never comes
         self.flown: list = []             # (sortie_index, visits) of every sortie uploaded, in order
+        self.last_robots = 0              # robots flown in the last sortie
         self.rejected: list = []          # (field, reason) of every rejected broadcast
         self.ignored: list = []           # reasons of every ignored (duplicate/stale) broadcast
         self._lock = threading.Lock()
         self._pending = 0                 # sorties queued or running in the worker
         self._worker = concurrent.futures.ThreadPoolExecutor(max_workers=1,
                                                              thread_name_prefix=f"shard{self.shard_index}")
-        self.upload_pub = self.create_publisher(VisitUpload, UPLOAD_TOPIC, UPLOAD_QOS)
-        self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
-                                          timeout=cfg["layout_timeout"])
+        self._VisitUpload = VisitUpload
+        self.active = False               # lifecycle state active: broadcasts are flown
+        self._held = None                 # the last broadcast that came while inactive
+        self.layout_client = None
         self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.diagnostics = Diagnostics(self, f"shard {self.shard_index} of {self.shard_count}", self._diagnose)
+        if cfg["autostart"]:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # ------------------------------------------------------------ lifecycle
+    def on_configure(self, state):
+        """unconfigured -> inactive: the upload publisher, and the layout asked from field_world."""
+        self.upload_pub = self.create_publisher(self._VisitUpload, UPLOAD_TOPIC, UPLOAD_QOS)
+        self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
+                                          timeout=self.config["layout_timeout"])
         self.get_logger().info(f"shard {self.shard_index} of {self.shard_count}: wind {self.wind}, backend "
-                               f"{cfg['backend']}; waiting for the field layout on {self.layout_client.service}")
+                               f"{self.config['backend']}; waiting for the field layout on {self.layout_client.service}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        """inactive -> active: broadcasts are flown again, first the one held while inactive."""
+        self.active = True
+        held, self._held = self._held, None
+        if held is not None:
+            self._on_broadcast(held)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        """active -> inactive: out of service; a sortie in flight still uploads, a new broadcast waits."""
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
 
     @property
     def busy(self) -> bool:
         """True while a sortie is queued or being simulated."""
         with self._lock:
             return self._pending > 0
+
+    def _diagnose(self):
+        last = self.flown[-1][0] if self.flown else 0
+        level = 0 if self.shard is not None else 1
+        return level, ("flying" if self.busy else "idle") if self.shard is not None else "waiting for the layout", {
+            "last_sortie": last, "robots": self.last_robots, "rejected_messages": len(self.rejected),
+            "ignored_messages": len(self.ignored), "wind_x": self.wind[0], "wind_y": self.wind[1]}
 
     def _on_parameters_set(self, params):
         """A new wind (accepted by the descriptors' type and range) flies from the next sortie."""
@@ -125,6 +146,9 @@ class SwarmSimNode(Node):
         self._worker.submit(self._run_logged, self.shard.warm_up, "micro-model warm-up")
 
     def _on_broadcast(self, msg):
+        if not self.active:                    # held (no state change) until the shard is activated again
+            self._held = msg
+            return self.get_logger().info("broadcast held: this shard is inactive (ros2 lifecycle set ... activate)")
         b = broadcast_from_msg(msg)
         try:
             verdict, detail = self.shard.decide(b)
@@ -148,7 +172,8 @@ class SwarmSimNode(Node):
         """Worker thread: fly the shard's robots and publish the upload."""
         try:
             up = self.shard.fly(b, params)
-            self.upload_pub.publish(upload_to_msg(up))
+            self.upload_pub.publish(upload_to_msg(up, stamp=self.get_clock().now().to_msg()))
+            self.last_robots = up.robots_flown
             self.flown.append((b.sortie_index, up.visits_per_cell))
             self.get_logger().info(f"sortie {b.sortie_index}: uploaded {up.visits_per_cell.sum():.0f} visits of "
                                    f"{up.robots_flown} robots ({up.wall_time:.2f} s)")

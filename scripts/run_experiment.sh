@@ -6,14 +6,18 @@
 #                             [--seed S] [--budget B] [--robots N] [--sortie-duration T]
 #                             [--sorties BETA] [--strategy open|closed] [--optimizer NAME]
 #                             [--sortie-timeout SEC] [--wind-estimation] [--target-margin FRAC]
-#                             [--via auto|ros2|venv]
+#                             [--via auto|ros2|venv] [--key-file PATH] [--fresh]
 #
 # Defaults: the built-in wind scenario, 1 shard, seed 0, --out out/experiment-<scenario>-seed<S>
 # (the scenario's name slugged to [A-Za-z0-9._-]), and a domain id in 1..39 that no other run of
 # this script on this machine holds (a lock file per id in /tmp/bee-swarm-domain-locks; an
 # explicit --domain-id held by another run is refused). The swarm's wind is the scenario's
 # (passed to the swarm_sim shards only; the hive never sees it). Results already in --out are
-# never deleted: the hive decides what to do with them.
+# never deleted: the hive resumes the experiment journaled there, or with --fresh starts over
+# after moving the folder's files into previous-<timestamp>/.
+# Every broadcast and upload is signed (HMAC-SHA256) with the run's key: --key-file PATH, else
+# DIR/run.key, created (mode 0600) when it does not exist; every node gets its path
+# (docs/SECURITY.md).
 #
 # --via: `ros2 run <pkg> <exe>` (ros2), the executables in .venv/bin (venv), or ros2 when a
 # ros2 command exists (auto, the default). Each node runs in its own process group; signals go
@@ -38,6 +42,7 @@ OUT=""
 DOMAIN_ID=""
 SEED=0
 HIVE_EXTRA=()
+KEY_FILE=""
 VIA=auto
 
 usage() { sed -n '2,28p' "$0" | sed 's/^# \{0,1\}//'; }
@@ -67,6 +72,8 @@ while [[ $# -gt 0 ]]; do
         --sortie-timeout) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "sortie_timeout:=$(as_float "$2")"); shift 2 ;;
         --target-margin) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "target_margin:=$(as_float "$2")"); shift 2 ;;
         --wind-estimation) HIVE_EXTRA+=(-p "wind_estimation:=true"); shift ;;
+        --fresh) HIVE_EXTRA+=(-p "fresh:=true"); shift ;;
+        --key-file) need "$@"; KEY_FILE="$2"; shift 2 ;;
         --via) need "$@"; VIA="$2"; shift 2 ;;
         -h|--help) usage; exit 0 ;;
         *) die "unknown option $1 (see --help)" ;;
@@ -152,6 +159,18 @@ LOG="$OUT/log"
 mkdir -p "$LOG" || die "--out: cannot create $LOG"
 export ROS_LOG_DIR="$LOG/ros"
 
+# The run's signing key: shared by every node of this experiment, readable by its owner only
+# (created in --out unless --key-file names one; a bad key file: one line, exit 2).
+[[ -n "$KEY_FILE" ]] || KEY_FILE="$OUT/run.key"
+CREATE_KEY=0; [[ "$KEY_FILE" == "$OUT/run.key" && ! -e "$KEY_FILE" ]] && CREATE_KEY=1
+"$VENV/bin/python" -c 'import sys
+from field_world.signing import SigningError, create_key_file, load_key_file
+try:
+    create_key_file(sys.argv[1]) if sys.argv[2] == "1" else load_key_file(sys.argv[1])
+except (SigningError, OSError) as e:
+    sys.exit(f"run_experiment: --key-file: {e}")' "$KEY_FILE" "$CREATE_KEY" || exit 2
+KEY_FILE="$(cd "$(dirname "$KEY_FILE")" && pwd)/$(basename "$KEY_FILE")"
+
 CFG_FIELD="$REPO/field_world/config/field_world_node.yaml"
 CFG_SWARM="$REPO/swarm_sim/config/swarm_sim_node.yaml"
 CFG_HIVE="$REPO/hive_supervisor/config/hive_supervisor_node.yaml"
@@ -236,10 +255,11 @@ echo "run_experiment: logs in $LOG"
 start field field_world field_world_node --ros-args --params-file "$CFG_FIELD" -p "scenario:=$SCENARIO"
 for ((k = 0; k < SHARDS; k++)); do
     start "swarm_$k" swarm_sim swarm_sim_node --ros-args -r "__node:=swarm_sim_$k" --params-file "$CFG_SWARM" \
-        -p "shard_index:=$k" -p "shard_count:=$SHARDS" -p "wind_x:=$WIND_X" -p "wind_y:=$WIND_Y"
+        -p "shard_index:=$k" -p "shard_count:=$SHARDS" -p "wind_x:=$WIND_X" -p "wind_y:=$WIND_Y" \
+        -p "key_file:=$KEY_FILE"
 done
 start hive hive_supervisor hive_supervisor_node --ros-args --params-file "$CFG_HIVE" -p "scenario:=$SCENARIO" \
-    -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" "${HIVE_EXTRA[@]}"
+    -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" -p "key_file:=$KEY_FILE" "${HIVE_EXTRA[@]}"
 PIDLIST=""; for name in "${ORDER[@]}"; do PIDLIST+="$name=${PIDS[$name]} "; done
 echo "run_experiment: started ${PIDLIST% }"
 

@@ -23,12 +23,13 @@ EXPECTED_FIELDS = {
         "shard_count": "uint32", "sortie_duration": "double", "time_step": "double",
         "k_fly": "double", "speed": "double", "diffusion": "double",
         "hover_rate_per_row": "sequence<double>", "beacon_x": "double", "beacon_y": "double",
-        "switch_row": "uint32", "seed": "uint64",
+        "switch_row": "uint32", "seed": "uint64", "signature": "string",
     },
     "VisitUpload": {
         "header": "std_msgs/Header", "experiment_id": "string", "sortie_index": "uint32", "shard_index": "uint32",
         "shard_count": "uint32", "robots_flown": "uint32", "nx": "uint32", "ny": "uint32",
         "visits_per_cell": "sequence<double>", "simulated_time": "double", "wall_time": "double",
+        "signature": "string",
     },
     "FieldLayout": {
         "cell_size": "double", "nx": "uint32", "ny": "uint32", "origin_x": "double",

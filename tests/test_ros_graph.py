@@ -3,6 +3,7 @@ domain id each) run a small closed-loop experiment to completion, and give exact
 answer of the in-process closed loop (pollinate.inprocess)."""
 
 import json
+import os
 import time
 
 import numpy as np
@@ -16,9 +17,19 @@ SEED = 11
 BUDGET = 60
 
 
-def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", **hive_params):
+def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", signed=True, **hive_params):
+    """field_world, ``shards`` shards and (``hive``) the hive in one executor; with ``signed``
+    (the default, as the launcher runs them) every node gets the same new key file."""
     import rclpy.executors
     from rclpy.parameter import Parameter
+
+    from field_world.signing import create_key_file
+
+    key_file = ""
+    if signed:
+        key_file = str(tmp_path / "run.key")
+        if not os.path.exists(key_file):
+            create_key_file(key_file)
 
     from field_world.node import FieldWorldNode
     from hive_supervisor.node import HiveSupervisorNode
@@ -29,10 +40,10 @@ def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", **hi
         nodes[f"swarm_{k}"] = SwarmSimNode(context=ctx, node_name=f"swarm_sim_{k}", parameter_overrides=[
             Parameter("shard_index", value=k), Parameter("shard_count", value=shards),
             Parameter("wind_x", value=1.0), Parameter("wind_y", value=-2.0),
-            Parameter("backend", value=swarm_backend)])
+            Parameter("backend", value=swarm_backend), Parameter("key_file", value=key_file)])
     if hive:
         params = dict(scenario=SMALL, shard_count=shards, budget=BUDGET, seed=SEED, out_dir=str(tmp_path / "out"),
-                      sortie_timeout=30.0)
+                      sortie_timeout=30.0, key_file=key_file)
         params.update(hive_params)
         nodes["hive"] = HiveSupervisorNode(context=ctx, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()])
@@ -205,7 +216,10 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
         p = SortieParams(5.0, 3.0, [0.5] * 3, -10.0, 20.0, 2)
         b = Broadcast.from_params(p, experiment_id="busy", sortie_index=1, sortie_count=1, robot_count=300,
                                   shard_count=1, sortie_duration=10.0, time_step=0.05, k_fly=0.2, seed=1)
-        pub.publish(broadcast_to_msg(b))
+        from field_world.ros_convert import sign_msg
+        from field_world.signing import load_key_file
+
+        pub.publish(sign_msg(broadcast_to_msg(b), load_key_file(str(tmp_path / "run.key"))))   # the run's key
         assert spin_until(ex, in_flight.is_set, 10), "the sortie did not start"
         n0 = len(ticks)
         assert spin_until(ex, params_client.service_is_ready, 10)

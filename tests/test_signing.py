@@ -1,4 +1,4 @@
-"""bee_agent.signing: canonical form, HMAC-SHA256 tags and the per-run key file."""
+"""field_world.signing: canonical form, HMAC-SHA256 tags and the per-run key file."""
 
 import hashlib
 import hmac
@@ -8,7 +8,7 @@ import stat
 import numpy as np
 import pytest
 
-from bee_agent.signing import (KEY_BYTES, SigningError, canonical_bytes, create_key_file, load_key_file, sign,
+from field_world.signing import (KEY_BYTES, SigningError, canonical_bytes, create_key_file, load_key_file, sign,
                                verify)
 
 KEY = bytes(range(32))

@@ -18,3 +18,4 @@ float64 beacon_x                # x of the beacon the velocity field points to [
 float64 beacon_y                # y of the beacon the velocity field points to [m]
 uint32 switch_row               # r_v, 1-based row at which the velocity field switches direction
 uint64 seed                     # base RNG seed; shard k derives its own stream from (seed, sortie_index, k)
+string signature               # HMAC-SHA256 (hex) over every other field but the header, keyed by the run's secret ("" = unsigned); docs/SECURITY.md

@@ -15,3 +15,4 @@ float64[] visits_per_cell       # visit counts; length nx*ny, row-major: index i
                                 # cell 0 at the south-west corner [visits]
 float64 simulated_time          # simulated time covered by this shard's sortie [s]
 float64 wall_time               # wall-clock time the shard spent computing it [s]
+string signature               # HMAC-SHA256 (hex) over every other field but the header, keyed by the run's secret ("" = unsigned); docs/SECURITY.md

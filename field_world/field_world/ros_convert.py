@@ -194,3 +194,55 @@ def visit_map_msg(layout: FieldLayout, visits, *, frame_id: str = "field", stamp
     msg = occupancy_grid_msg(layout, frame_id=frame_id, stamp=stamp)
     msg.data = i8_array(visit_map_values(layout, visits))
     return msg
+
+
+# ------------------------------------------------------------------------------------
+# message signatures (field_world.signing; docs/SECURITY.md)
+# ------------------------------------------------------------------------------------
+SIGNED_MESSAGES = {"SortieBroadcast": "broadcast", "VisitUpload": "upload"}
+UNSIGNED_FIELDS = ("header", "signature")
+
+
+def signed_fields(msg) -> dict:
+    """The fields of ``msg`` that its signature covers: every field but the header and the
+    signature, as the receiver sees them on the wire (sequences as numpy arrays)."""
+    out = {}
+    for name in msg.get_fields_and_field_types():
+        if name in UNSIGNED_FIELDS:
+            continue
+        value = getattr(msg, name)
+        if not isinstance(value, (bool, int, float, str, bytes)):
+            value = np.asarray(value)
+        out[name] = value
+    return out
+
+
+def sign_msg(msg, key: bytes):
+    """Set ``msg.signature`` (a ``SortieBroadcast`` or ``VisitUpload``) under ``key``; returns ``msg``."""
+    from .signing import sign
+
+    msg.signature = sign(key, SIGNED_MESSAGES[type(msg).__name__], signed_fields(msg))
+    return msg
+
+
+def signature_problem(msg, key: bytes) -> str | None:
+    """Why ``msg``'s signature does not hold under ``key`` (``"unsigned"``, ``"bad signature"``),
+    or None when it does."""
+    from .signing import verify
+
+    if not msg.signature:
+        return "unsigned (this experiment signs its messages)"
+    if not verify(key, SIGNED_MESSAGES[type(msg).__name__], signed_fields(msg), msg.signature):
+        return "bad signature (not signed with this experiment's key, or altered)"
+    return None
+
+
+def publishers_of(node, topic: str) -> str:
+    """Who publishes on ``topic`` (node names and endpoint GIDs), for a rejection's log line:
+    rclpy's message info carries no publisher GID in Jazzy, so this lists the candidates."""
+    try:
+        infos = node.get_publishers_info_by_topic(topic)
+    except Exception:  # pragma: no cover - graph not available
+        return "unknown"
+    return ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name} [{bytes(i.endpoint_gid[:12]).hex()}]"
+                     for i in infos) or "none"

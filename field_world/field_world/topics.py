@@ -7,7 +7,10 @@ Everything is reliable (see docs/ROS.md for the reasons):
   cumulative visit map (``hive/visit_map``, refreshed after every sortie);
 * ``DIAGNOSTICS_QOS`` -- ``/diagnostics`` from every node (keep-last 10, volatile);
 * ``UPLOAD_QOS`` -- keep-all, transient-local: uploads are never dropped, and an upload
-  published before the hive's reader matched still arrives.
+  published before the hive's reader matched still arrives;
+* ``BROADCAST_READER_QOS`` -- a shard's reader of ``hive/sortie``: transient-local like the
+  writer, but keep-all, so that a burst of foreign or rejected broadcasts can never push the
+  real one out of the reader's queue before the shard has looked at it (docs/SECURITY.md).
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,6 +29,7 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
 UPLOAD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 BROADCAST_QOS = LATCHED_QOS
+BROADCAST_READER_QOS = UPLOAD_QOS
 STATUS_QOS = LATCHED_QOS
 VISIT_MAP_QOS = LATCHED_QOS
 #: ``/diagnostics``: as diagnostic_updater publishes it (reliable, volatile, keep-last 10)

@@ -283,6 +283,12 @@ class Experiment:
         except UploadRejected:
             return False
 
+    def note_rejection(self, field_name: str, reason: str) -> None:
+        """Record a message refused before it reached :meth:`offer_upload` (a transport's own
+        check, e.g. a bad signature), for the run log."""
+        with self.lock:
+            self.rejections.append((field_name, reason))
+
     def stop(self) -> None:
         """Ask the engine to stop: it fails the experiment at its next step."""
         self._stop.set()
@@ -451,7 +457,7 @@ class Experiment:
                 est.evaluations = int(rec["estimator_evaluations"])
             if j not in self._journaled_broadcasts:
                 break
-            self.collector.open_sortie(j, robot_count=self.robots)
+            self.collector.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie)
             for up in uploads.get(j, []):
                 self.collector.offer(up)
             if not self.collector.complete:
@@ -508,7 +514,7 @@ class Experiment:
             self._journaled_broadcasts.add(j)
         with self.lock:
             if self.collector.sortie_index != j:      # (a resumed open sortie is open already)
-                self.collector.open_sortie(j, robot_count=self.robots)
+                self.collector.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie)
             self._t_broadcast = time.perf_counter()
             self._deadline = self.clock() + self.sortie_timeout
             self.phase = WAITING

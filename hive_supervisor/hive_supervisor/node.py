@@ -31,7 +31,8 @@ import numpy as np
 from rclpy.node import Node
 
 from bee_agent.checks import check_run_settings
-from field_world.ros_convert import visit_map_msg
+from field_world.ros_convert import publishers_of, sign_msg, signature_problem, visit_map_msg
+from field_world.signing import load_key
 from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, SIGNAL_EXIT_CODES, Diagnostics, LayoutClient,
                                      declare_parameters, run_node)
 from field_world.scenario import load_scenario
@@ -52,7 +53,7 @@ DEFAULTS = {
     "scenario": "wind", "strategy": "", "optimizer": "", "budget": 0, "seed": 0, "wind_estimation": False,
     "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0,
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
-    "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True,
+    "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "",
 }
 
 #: Resume parameters: ``fresh`` starts over in ``out_dir`` (old files moved aside, never deleted).
@@ -79,6 +80,8 @@ class HiveSupervisorNode(Node):
             if not cfg[name] > 0:
                 raise ValueError(f"{name}: must be > 0, got {cfg[name]}")
         self.budget = cfg["budget"] or DEFAULT_NODE_BUDGET
+        self.key = load_key(cfg["key_file"])   # SigningError (a ValueError): exit 2
+        self.signature_rejections: list = []   # (field, reason) of uploads refused for their signature
         self.journal = self._open_journal(cfg)
         self.experiment_id = (cfg["experiment_id"] or (self.journal and self.journal.experiment_id)
                               or f"{self.scenario.name}-seed{cfg['seed']}-{uuid.uuid4().hex[:8]}")
@@ -109,7 +112,10 @@ class HiveSupervisorNode(Node):
 
     # ------------------------------------------------------------ the transport
     def send_broadcast(self, broadcast):
-        self._publish(self.broadcast_pub, lambda: broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg()))
+        def make():
+            msg = broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg())
+            return sign_msg(msg, self.key) if self.key is not None else msg
+        self._publish(self.broadcast_pub, make)
 
     def publish_status(self, status: Status):
         self._last_status = status
@@ -150,6 +156,13 @@ class HiveSupervisorNode(Node):
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
         what = f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index})"
+        problem = signature_problem(msg, self.key) if self.key is not None else None
+        if problem:                            # forged or foreign: changes nothing
+            self.signature_rejections.append(("signature", problem))
+            if self.engine is not None:
+                self.engine.note_rejection("signature", problem)
+            return self.get_logger().warning(f"rejected {what}: signature: {problem}; publishers on {UPLOAD_TOPIC}: "
+                                             f"{publishers_of(self, UPLOAD_TOPIC)}")
         if self.engine is None:
             if self.exit_code is None and len(self._early_uploads) < EARLY_UPLOADS_MAX:
                 self._early_uploads.append(msg)      # offered once the engine exists (resume)

@@ -30,6 +30,7 @@ SPECS = {
     "sortie_duration": ParamSpec("override t_s, duration of a sortie [s] (0: the scenario's)", range=(0.0, 1e6)),
     "sorties": ParamSpec("override beta, number of sorties (0: the scenario's)", range=(0, 100000)),
     "plots": ParamSpec("write trace.png and visits.png into out_dir"),
+    "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
 }
 
 #: ``fresh`` (:data:`hive_supervisor.node.RESUME_DEFAULTS`), declared after the journal's folder is known.

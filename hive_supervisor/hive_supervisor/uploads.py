@@ -73,6 +73,7 @@ class UploadCollector:
         self.ny = int(ny)
         self.shard_count = int(shard_count)
         self.robot_count = None if robot_count is None else int(robot_count)
+        self.steps = None          # time steps of the current sortie (plausibility bound), see open_sortie
         self._sorties: dict[int, _Sortie] = {}
         self._current: _Sortie | None = None
         self.rejected = 0          # number of uploads refused so far (for the log/status)
@@ -88,8 +89,10 @@ class UploadCollector:
         """Index of the sortie being collected (0 before the first)."""
         return 0 if self._current is None else self._current.index
 
-    def open_sortie(self, sortie_index: int, *, robot_count: int | None = None) -> None:
-        """Start collecting sortie ``sortie_index``; it must exceed every earlier one."""
+    def open_sortie(self, sortie_index: int, *, robot_count: int | None = None, steps: int | None = None) -> None:
+        """Start collecting sortie ``sortie_index``; it must exceed every earlier one.
+        ``steps`` (time steps of the sortie), when given, bounds each upload's total visits
+        by ``robots_flown * steps`` (a robot starts at most one visit per step)."""
         j = int(sortie_index)
         if j < 1:
             raise ValueError(f"sortie_index: must be >= 1, got {sortie_index}")
@@ -99,6 +102,8 @@ class UploadCollector:
             self._current.closed = True
         if robot_count is not None:
             self.robot_count = int(robot_count)
+        if steps is not None:
+            self.steps = int(steps)
         self._current = _Sortie(j)
         self._sorties[j] = self._current
 
@@ -140,6 +145,12 @@ class UploadCollector:
             if int(up.robots_flown) != share:
                 raise UploadRejected("robots_flown", f"shard {k} should fly {share} of {self.robot_count} robots, "
                                                      f"upload says {up.robots_flown}")
+        if self.steps is not None:
+            total = float(np.sum(up.visits_per_cell))
+            if total > int(up.robots_flown) * self.steps:
+                raise UploadRejected("visits_per_cell", f"{total:.0f} visits from {up.robots_flown} robots in "
+                                                        f"{self.steps} steps is impossible (at most one visit per "
+                                                        f"robot and step)")
         return None
 
     def offer(self, up: Upload) -> str:

@@ -8,7 +8,8 @@ Arguments (``ros2 launch pollinate experiment.launch.py --show-args``): ``scenar
 name or a scenario YAML path), ``shards`` (K), ``seed``, ``out_dir`` (where the hive writes its
 result files; empty = nowhere), ``wind_estimation`` (true/false), and the quick-run overrides
 ``robots`` (N), ``sortie_duration`` (t_s, s), ``sorties`` (beta), ``budget`` (macro evaluations
-per plan; 0 = each setting's default). Each node reads its parameter file from
+per plan; 0 = each setting's default), ``key_file`` (the run's signing key: every broadcast and
+upload is signed, docs/SECURITY.md; default ``<out_dir>/run.key``, created when missing). Each node reads its parameter file from
 ``share/<pkg>/config``; the shards get the scenario's wind (the hive never sees it), named
 ``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them. The shards are
 lifecycle nodes started with ``autostart:=false``; launch configures each and activates it once
@@ -41,6 +42,8 @@ ARGUMENTS = [
     ("sortie_duration", "0.0", "override t_s in s (0 = the scenario's)"),
     ("sorties", "0", "override beta (0 = the scenario's)"),
     ("budget", "0", "macro evaluations per plan call (0 = the node's default)"),
+    ("key_file", "", "the run's signing key (default: <out_dir>/run.key, created when missing; "
+                     "empty without out_dir = a key for this launch only, in a private temporary file)"),
 ]
 
 
@@ -75,6 +78,24 @@ def _bool(name, text):
     return t in ("true", "1")
 
 
+def _key_file(given, out_dir):
+    """The key every node gets: ``given`` (checked), else ``<out_dir>/run.key`` (created when
+    missing), else a new key in a private temporary folder (no out_dir)."""
+    import tempfile
+
+    from field_world.signing import create_key_file, load_key_file
+
+    if given:
+        load_key_file(os.path.abspath(given))          # SigningError names the file: fails the launch
+        return os.path.abspath(given)
+    folder = out_dir or tempfile.mkdtemp(prefix="bee-swarm-key-")
+    path = os.path.join(folder, "run.key")
+    if not os.path.exists(path):
+        create_key_file(path)
+    load_key_file(path)
+    return path
+
+
 def _nodes(context):
     from launch.events import matches_action
     from launch_ros.event_handlers import OnStateTransition
@@ -99,6 +120,8 @@ def _nodes(context):
     cwd = out_dir or None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
+    key_file = _key_file(arg["key_file"], out_dir)
+    hive_params["key_file"] = key_file
     field = Node(package="field_world", executable="field_world_node", name="field_world_node", output="screen",
                  parameters=[_config("field_world"), {"scenario": scenario}], cwd=cwd)
     # the shards are managed nodes: launch drives configure, then activate, through their lifecycle services
@@ -106,7 +129,7 @@ def _nodes(context):
                            output="screen", cwd=cwd,
                            parameters=[_config("swarm_sim"), {"shard_index": k, "shard_count": shards,
                                                               "wind_x": float(wind[0]), "wind_y": float(wind[1]),
-                                                              "autostart": False}])
+                                                              "autostart": False, "key_file": key_file}])
              for k in range(shards)]
     transitions = []
     for shard in swarm:

@@ -43,14 +43,18 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from bee_agent.broadcast import FLY, BroadcastRejected
 from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters, run_node
-from field_world.topics import BROADCAST_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+from field_world.topics import BROADCAST_READER_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+
+from field_world.ros_convert import publishers_of, sign_msg, signature_problem
+from field_world.signing import load_key
 
 from .ros_convert import broadcast_from_msg, upload_to_msg
 from .parameters import SPECS
 from .shard import Shard, check_shard_settings
 
 DEFAULTS = {"shard_index": 0, "shard_count": 1, "wind_x": 1.0, "wind_y": -2.0, "backend": "auto",
-            "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0, "autostart": True}
+            "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0, "autostart": True,
+            "key_file": ""}
 
 
 class SwarmSimNode(LifecycleNode):
@@ -65,6 +69,7 @@ class SwarmSimNode(LifecycleNode):
         check_shard_settings(shard_index=cfg["shard_index"], shard_count=cfg["shard_count"],   # ValueError: exit 2
                              backend=cfg["backend"], boundary=cfg["boundary"])
         self.shard_index, self.shard_count = cfg["shard_index"], cfg["shard_count"]
+        self.key = load_key(cfg["key_file"])   # SigningError (a ValueError): exit 2
         self.wind = (cfg["wind_x"], cfg["wind_y"])
         self.shard: Shard | None = None
         self.exit_code = None             # set to 1 when the layout never comes
@@ -140,7 +145,7 @@ class SwarmSimNode(LifecycleNode):
         cfg = self.config
         self.shard = Shard(layout, shard_index=self.shard_index, shard_count=self.shard_count, wind=self.wind,
                            backend=cfg["backend"], boundary=cfg["boundary"], experiment_id=cfg["experiment_id"])
-        self.create_subscription(self._SortieBroadcast, SORTIE_TOPIC, self._on_broadcast, BROADCAST_QOS)
+        self.create_subscription(self._SortieBroadcast, SORTIE_TOPIC, self._on_broadcast, BROADCAST_READER_QOS)
         self.get_logger().info(f"layout: {layout.nx} x {layout.ny} cells, Q={layout.num_rows}; listening on "
                                f"{SORTIE_TOPIC}")
         self._worker.submit(self._run_logged, self.shard.warm_up, "micro-model warm-up")
@@ -149,6 +154,13 @@ class SwarmSimNode(LifecycleNode):
         if not self.active:                    # held (no state change) until the shard is activated again
             self._held = msg
             return self.get_logger().info("broadcast held: this shard is inactive (ros2 lifecycle set ... activate)")
+        if self.key is not None:
+            problem = signature_problem(msg, self.key)
+            if problem:
+                self.rejected.append(("signature", problem))
+                return self.get_logger().warning(
+                    f"rejected broadcast (experiment {msg.experiment_id!r}, sortie {msg.sortie_index}): signature: "
+                    f"{problem}; publishers on {SORTIE_TOPIC}: {publishers_of(self, SORTIE_TOPIC)}")
         b = broadcast_from_msg(msg)
         try:
             verdict, detail = self.shard.decide(b)
@@ -172,7 +184,8 @@ class SwarmSimNode(LifecycleNode):
         """Worker thread: fly the shard's robots and publish the upload."""
         try:
             up = self.shard.fly(b, params)
-            self.upload_pub.publish(upload_to_msg(up, stamp=self.get_clock().now().to_msg()))
+            out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
+            self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
             self.last_robots = up.robots_flown
             self.flown.append((b.sortie_index, up.visits_per_cell))
             self.get_logger().info(f"sortie {b.sortie_index}: uploaded {up.visits_per_cell.sum():.0f} visits of "

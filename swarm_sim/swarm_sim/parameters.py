@@ -19,6 +19,7 @@ SPECS = {
     "experiment_id": ParamSpec("follow only this experiment (empty: the first one broadcast)"),
     "layout_timeout": ParamSpec("give up (exit 1) when field_world has not answered by then [s]",
                                 range=(0.1, 86400.0)),
+    "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
     "autostart": ParamSpec("configure and activate at start-up (false: wait for `ros2 lifecycle set` or the "
                            "launch file)"),
 }

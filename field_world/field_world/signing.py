@@ -34,7 +34,8 @@ TAG_HEX_LENGTH = 64          # a SHA-256 digest in hex
 
 
 class SigningError(ValueError):
-    """A key file that cannot be used, or a value the canonical form does not cover."""
+    """A key file that cannot be used, or a value the canonical form does not cover (a
+    ``ValueError``: a node given a bad ``key_file`` exits 2 with this one line)."""
 
 
 def _encode_value(value) -> str:
@@ -109,3 +110,9 @@ def load_key_file(path: str) -> bytes:
     if len(key) != KEY_BYTES:
         raise SigningError(f"{path}: not a key file (expected {2 * KEY_BYTES} hex digits, got {2 * len(key)})")
     return key
+
+
+def load_key(path: str) -> bytes | None:
+    """:func:`load_key_file` for a node's ``key_file`` parameter; None when it is empty
+    (unsigned messages)."""
+    return load_key_file(path) if path else None

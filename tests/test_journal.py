@@ -170,3 +170,23 @@ def test_floats_round_trip_exactly(tmp_path):
     j.close()
     records, _ = read_journal(str(tmp_path / JOURNAL_NAME))
     assert np.array_equal(np.asarray(records[1]["visits_per_cell"]), x)
+
+
+def test_atomic_result_files_get_the_ordinary_mode(tmp_path):
+    """Temporaries are created 0600 (mkstemp); the renamed result file must get what a plain
+    open() would give it (0666 less the umask), not stay private."""
+    import stat
+
+    from hive_supervisor.results import atomic_path, write_text_atomic
+
+    old = os.umask(0o022)
+    try:
+        write_text_atomic(str(tmp_path / "result.json"), "{}\n")
+        with atomic_path(str(tmp_path / "trace.png")) as tmp:
+            with open(tmp, "wb") as fh:
+                fh.write(b"png")
+    finally:
+        os.umask(old)
+    for name in ("result.json", "trace.png"):
+        assert stat.S_IMODE(os.stat(tmp_path / name).st_mode) == 0o644, name
+    assert sorted(os.listdir(tmp_path)) == ["result.json", "trace.png"]      # no temporaries left

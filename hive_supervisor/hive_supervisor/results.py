@@ -46,11 +46,20 @@ def plain(obj):
 
 
 
+def _file_mode() -> int:
+    """The mode an ordinary ``open(path, "w")`` would give a new file (0666 less the umask):
+    ``mkstemp`` creates its temporaries 0600, and a result file must not end up private."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def write_text_atomic(path: str, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename (fsync'd)."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", dir=folder)
+    os.fchmod(fd, _file_mode())
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
@@ -72,6 +81,7 @@ def atomic_path(path: str):
     os.makedirs(folder, exist_ok=True)
     base = os.path.basename(path)
     fd, tmp = tempfile.mkstemp(prefix="." + base + ".", suffix=os.path.splitext(base)[1], dir=folder)
+    os.fchmod(fd, _file_mode())
     os.close(fd)
     try:
         yield tmp

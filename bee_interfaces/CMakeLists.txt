@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SortieBroadcast.msg"
   "msg/VisitUpload.msg"
   "msg/HiveStatus.msg"
+  "msg/ShardHeartbeat.msg"
   "srv/GetFieldLayout.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

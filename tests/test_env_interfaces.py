@@ -40,6 +40,10 @@ EXPECTED_FIELDS = {
         "hive_x_min": "double", "hive_x_max": "double", "hive_y_min": "double",
         "hive_y_max": "double",
     },
+    "ShardHeartbeat": {
+        "header": "std_msgs/Header", "experiment_id": "string", "shard_index": "uint32", "shard_count": "uint32",
+        "sortie_index": "uint32", "busy": "boolean", "signature": "string",
+    },
     "HiveStatus": {
         "header": "std_msgs/Header", "experiment_id": "string", "state": "string", "sortie_index": "uint32",
         "sortie_count": "uint32", "f1": "double", "f2": "double", "f3": "double",
@@ -89,7 +93,13 @@ def make_hive_status():
                            message="waiting for shard 3 of 4")
 
 
+def make_shard_heartbeat():
+    return bmsg.ShardHeartbeat(experiment_id="exp-42", shard_index=3, shard_count=4, sortie_index=2, busy=True,
+                               signature="ab" * 32)
+
+
 FACTORIES = {
+    "ShardHeartbeat": make_shard_heartbeat,
     "SortieBroadcast": make_sortie_broadcast,
     "VisitUpload": make_visit_upload,
     "FieldLayout": make_field_layout,

@@ -256,3 +256,31 @@ def test_a_stop_is_a_failure_not_an_interrupt(make_engine):
     e.stop()
     e.step()
     assert e.outcome == "failed" and e.exit_code == 1
+
+
+def test_a_shard_whose_heartbeat_stops_is_lost_within_the_loss_timeout(make_engine):
+    e = make_engine(timeout=120.0, shard_loss_timeout=3.0)
+    e.step()
+    for k in (0, 1):
+        e.note_heartbeat(k)
+    e.offer_upload(upload(e, shard=0))
+    e.clock.now += 2.0
+    e.note_heartbeat(0)                                  # shard 0 keeps beating, shard 1 falls silent
+    assert not e.step() and e.phase == WAITING
+    e.clock.now += 1.5                                   # 3.5 s since shard 1's last beat
+    assert e.step() and e.phase == FAILED
+    assert "shard(s) 1 of 2 lost: no heartbeat for more than 3 s" in e.message
+    assert e.clock.now - 1000.0 < 120.0                  # long before the sortie's deadline
+
+
+def test_a_shard_that_never_beats_is_left_to_the_deadline(make_engine):
+    e = make_engine(timeout=10.0, shard_loss_timeout=1.0)
+    e.step()
+    e.note_heartbeat(0)
+    e.offer_upload(upload(e, shard=0))
+    e.clock.now += 5.0                                   # shard 1 never beat: no loss verdict
+    assert not e.step() and e.phase == WAITING and e.lost_shards() == []
+    e.clock.now += 5.1
+    assert e.step() and "timed out after 10 s" in e.message
+    with pytest.raises(ValueError, match="shard_loss_timeout"):
+        make_engine(shard_loss_timeout=0.0)

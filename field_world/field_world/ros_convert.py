@@ -199,7 +199,7 @@ def visit_map_msg(layout: FieldLayout, visits, *, frame_id: str = "field", stamp
 # ------------------------------------------------------------------------------------
 # message signatures (field_world.signing; docs/SECURITY.md)
 # ------------------------------------------------------------------------------------
-SIGNED_MESSAGES = {"SortieBroadcast": "broadcast", "VisitUpload": "upload"}
+SIGNED_MESSAGES = {"SortieBroadcast": "broadcast", "VisitUpload": "upload", "ShardHeartbeat": "heartbeat"}
 UNSIGNED_FIELDS = ("header", "signature")
 
 

@@ -8,6 +8,7 @@ Everything is reliable (see docs/ROS.md for the reasons):
 * ``DIAGNOSTICS_QOS`` -- ``/diagnostics`` from every node (keep-last 10, volatile);
 * ``UPLOAD_QOS`` -- keep-all, transient-local: uploads are never dropped, and an upload
   published before the hive's reader matched still arrives;
+* ``HEARTBEAT_QOS`` -- ``swarm/heartbeat`` (keep-last 10, volatile): a shard's "still alive";
 * ``BROADCAST_READER_QOS`` -- a shard's reader of ``hive/sortie``: transient-local like the
   writer, but keep-all, so that a burst of foreign or rejected broadcasts can never push the
   real one out of the reader's queue before the shard has looked at it (docs/SECURITY.md).
@@ -20,6 +21,7 @@ LAYOUT_TOPIC = "field/layout"
 OCCUPANCY_TOPIC = "field/occupancy"
 SORTIE_TOPIC = "hive/sortie"
 UPLOAD_TOPIC = "swarm/upload"
+HEARTBEAT_TOPIC = "swarm/heartbeat"
 STATUS_TOPIC = "hive/status"
 VISIT_MAP_TOPIC = "hive/visit_map"
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -30,6 +32,9 @@ UPLOAD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityP
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 BROADCAST_QOS = LATCHED_QOS
 BROADCAST_READER_QOS = UPLOAD_QOS
+#: ``swarm/heartbeat``: only the latest beat of each shard matters (reliable, volatile, keep-last 10)
+HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
 STATUS_QOS = LATCHED_QOS
 VISIT_MAP_QOS = LATCHED_QOS
 #: ``/diagnostics``: as diagnostic_updater publishes it (reliable, volatile, keep-last 10)

@@ -18,6 +18,8 @@ hive_supervisor_node:
     out_dir: ""             # where to write params.yaml, result.json, plots, ros_run.json, sorties.tsv ("" = nowhere);
                             # also the journal (journal.jsonl): a hive started again on the same out_dir resumes
     fresh: false            # start over in out_dir: its files are moved into out_dir/previous-<timestamp>/ (never deleted)
+    key_file: ""            # the run's signing key (0600 file; the launcher passes DIR/run.key); "" = unsigned, docs/SECURITY.md
+    shard_loss_timeout: 5.0 # [s] a shard whose heartbeat stops this long while its upload is missing fails the sortie (0 = off)
     plots: true             # write trace.png and visits.png into out_dir
     experiment_id: ""       # "" = <scenario>-seed<seed>-<random>
     robots: 0               # overrides for tests (0 = the scenario's): N

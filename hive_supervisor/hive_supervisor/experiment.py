@@ -197,6 +197,10 @@ class Experiment:
     on_finish : callable(experiment), optional
         Called once when the experiment ends (done or failed), before the final status
         is published: where the result files are written.
+    shard_loss_timeout : float, optional
+        A shard that sent a heartbeat (:meth:`note_heartbeat`) and then none for this many
+        seconds while its upload is still missing fails the sortie at once, named (default
+        None: only the sortie's deadline).
     journal : hive_supervisor.journal.Journal, optional
         Where every decision is written before it is acted on; a journal that already
         holds this experiment is resumed (see the module docstring).
@@ -204,7 +208,8 @@ class Experiment:
 
     def __init__(self, scenario, strategy, *, transport=None, experiment_id: str, shard_count: int = 1,
                  robots: int | None = None, seed: int = 0, sortie_timeout: float = 120.0,
-                 clock=time.monotonic, logger=None, on_sortie=None, on_finish=None, journal=None):
+                 clock=time.monotonic, logger=None, on_sortie=None, on_finish=None, journal=None,
+                 shard_loss_timeout: float | None = None):
         robots = robots if robots is not None else scenario.swarm.robots
         swarm_size(robots, shard_count)                     # limits, before anything is allocated
         seed_value(seed)
@@ -237,6 +242,11 @@ class Experiment:
         self.lock = threading.Condition()  # guards the collector, phase and logs
         self._stop = threading.Event()
         self._deadline = None
+        # shard loss: a shard that beat once and then fell silent for this long is lost
+        if shard_loss_timeout is not None and not (float(shard_loss_timeout) > 0):
+            raise ValueError(f"shard_loss_timeout: must be > 0 s (or off), got {shard_loss_timeout}")
+        self.shard_loss_timeout = None if shard_loss_timeout is None else float(shard_loss_timeout)
+        self._last_beat: dict = {}          # shard index -> engine clock of its last heartbeat
         self._t_broadcast = None
         self._plan_s = 0.0
         self._t0 = clock()
@@ -282,6 +292,28 @@ class Experiment:
             return self.collector.validate(upload) == DUPLICATE
         except UploadRejected:
             return False
+
+    def note_heartbeat(self, shard_index: int, now: float | None = None) -> None:
+        """Shard ``shard_index`` said it is alive (any thread). With ``shard_loss_timeout``, a
+        shard still missing from the open sortie whose last beat is older than that fails the
+        experiment at once, naming it, instead of at the sortie's deadline; a shard that never
+        beat is left to the deadline."""
+        k = int(shard_index)
+        if 0 <= k < self.shard_count:
+            with self.lock:
+                self._last_beat[k] = self.clock() if now is None else now
+
+    def lost_shards(self, now: float | None = None) -> list:
+        """Missing shards of the open sortie whose heartbeat stopped (see :meth:`note_heartbeat`)."""
+        now = self.clock() if now is None else now
+        with self.lock:
+            return self._silent(self.collector.missing_shards(), now)
+
+    def _silent(self, shards, now) -> list:
+        """Those of ``shards`` that beat once and not for ``shard_loss_timeout`` s (lock held)."""
+        if self.shard_loss_timeout is None:
+            return []
+        return [k for k in shards if k in self._last_beat and now - self._last_beat[k] > self.shard_loss_timeout]
 
     def note_rejection(self, field_name: str, reason: str) -> None:
         """Record a message refused before it reached :meth:`offer_upload` (a transport's own
@@ -401,6 +433,11 @@ class Experiment:
                     reason = (f"sortie {j}: timed out after {self.sortie_timeout:g} s waiting for upload(s) from "
                               f"shard(s) {', '.join(str(k) for k in missing)} of {self.shard_count} (received "
                               f"from {got if got else 'none'})")
+                elif self._silent(missing, now):
+                    lost = self._silent(missing, now)
+                    reason = (f"sortie {j}: shard(s) {', '.join(str(k) for k in lost)} of {self.shard_count} lost: no "
+                              f"heartbeat for more than {self.shard_loss_timeout:g} s (received uploads from "
+                              f"{got if got else 'none'})")
                 else:
                     return False
             else:

@@ -37,8 +37,8 @@ from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, SIGNAL_EXIT_CODES
                                      declare_parameters, run_node)
 from field_world.scenario import load_scenario
 from field_world.units import roundtrip_layout
-from field_world.topics import (BROADCAST_QOS, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC,
-                                VISIT_MAP_QOS, VISIT_MAP_TOPIC)
+from field_world.topics import (BROADCAST_QOS, HEARTBEAT_QOS, HEARTBEAT_TOPIC, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC,
+                                UPLOAD_QOS, UPLOAD_TOPIC, VISIT_MAP_QOS, VISIT_MAP_TOPIC)
 
 from .experiment import Experiment, Status
 from .journal import open_journal
@@ -53,7 +53,7 @@ DEFAULTS = {
     "scenario": "wind", "strategy": "", "optimizer": "", "budget": 0, "seed": 0, "wind_estimation": False,
     "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0,
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
-    "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "",
+    "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "", "shard_loss_timeout": 5.0,
 }
 
 #: Resume parameters: ``fresh`` starts over in ``out_dir`` (old files moved aside, never deleted).
@@ -69,7 +69,7 @@ class HiveSupervisorNode(Node):
 
     def __init__(self, *, context=None, node_name: str = "hive_supervisor_node", parameter_overrides=None, **kw):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [], **kw)
-        from bee_interfaces.msg import HiveStatus, SortieBroadcast, VisitUpload
+        from bee_interfaces.msg import HiveStatus, ShardHeartbeat, SortieBroadcast, VisitUpload
 
         self.config = cfg = declare_parameters(self, DEFAULTS, SPECS)
         check_run_settings(cfg)           # documented maxima: ValueError naming the parameter (exit 2)
@@ -100,6 +100,7 @@ class HiveSupervisorNode(Node):
         self._mapped_sorties = -1
         self.diagnostics = Diagnostics(self, "experiment", self._diagnose)
         self.create_subscription(VisitUpload, UPLOAD_TOPIC, self._on_upload, UPLOAD_QOS)
+        self.create_subscription(ShardHeartbeat, HEARTBEAT_TOPIC, self._on_heartbeat, HEARTBEAT_QOS)
         self.publish_status(Status(self.experiment_id, "planning", 0, self.scenario.objective.sorties,
                                    message="waiting for the field layout"))
         self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._end,
@@ -153,6 +154,15 @@ class HiveSupervisorNode(Node):
             "sorties": s.sortie_count if s else 0, "missing_shards": ",".join(map(str, missing)),
             "experiment_id": self.experiment_id}
 
+    def _on_heartbeat(self, msg):
+        """A shard's "still alive" (signed like an upload); one of another experiment is not ours."""
+        if self.engine is None or msg.experiment_id not in ("", self.experiment_id) \
+                or msg.shard_count != self.engine.shard_count:
+            return
+        if self.key is not None and signature_problem(msg, self.key):
+            return
+        self.engine.note_heartbeat(msg.shard_index)
+
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
         what = f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index})"
@@ -195,6 +205,7 @@ class HiveSupervisorNode(Node):
             self.engine = Experiment(sc, strategy, transport=self, experiment_id=self.experiment_id,
                                      shard_count=cfg["shard_count"], seed=cfg["seed"],
                                      sortie_timeout=cfg["sortie_timeout"], logger=self.get_logger(),
+                                 shard_loss_timeout=cfg["shard_loss_timeout"] or None,
                                      on_finish=self._write_results, journal=self.journal)
         except ValueError as exc:          # a journal of another experiment in out_dir
             return self._end(str(exc), EXIT_CONFIG)

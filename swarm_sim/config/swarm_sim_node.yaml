@@ -13,3 +13,5 @@
     experiment_id: ""       # follow only this experiment ("" = the first one broadcast)
     layout_timeout: 60.0    # [s] give up (exit 1) if field_world does not answer by then
     autostart: true         # configure + activate at start (false: `ros2 lifecycle set <node> configure|activate`)
+    key_file: ""            # the run's signing key (0600 file; the launcher passes DIR/run.key); "" = unsigned
+    heartbeat_period: 0.5   # [s] between two "still alive" messages on swarm/heartbeat (0 = none)

@@ -43,7 +43,8 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from bee_agent.broadcast import FLY, BroadcastRejected
 from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters, run_node
-from field_world.topics import BROADCAST_READER_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+from field_world.topics import (BROADCAST_READER_QOS, HEARTBEAT_QOS, HEARTBEAT_TOPIC, SORTIE_TOPIC, UPLOAD_QOS,
+                                UPLOAD_TOPIC)
 
 from field_world.ros_convert import publishers_of, sign_msg, signature_problem
 from field_world.signing import load_key
@@ -54,7 +55,7 @@ from .shard import Shard, check_shard_settings
 
 DEFAULTS = {"shard_index": 0, "shard_count": 1, "wind_x": 1.0, "wind_y": -2.0, "backend": "auto",
             "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0, "autostart": True,
-            "key_file": ""}
+            "key_file": "", "heartbeat_period": 0.5}
 
 
 class SwarmSimNode(LifecycleNode):
@@ -62,9 +63,10 @@ class SwarmSimNode(LifecycleNode):
 
     def __init__(self, *, context=None, node_name: str = "swarm_sim_node", parameter_overrides=None, **kw):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [], **kw)
-        from bee_interfaces.msg import SortieBroadcast, VisitUpload
+        from bee_interfaces.msg import ShardHeartbeat, SortieBroadcast, VisitUpload
 
         self._SortieBroadcast = SortieBroadcast
+        self._ShardHeartbeat = ShardHeartbeat
         self.config = cfg = declare_parameters(self, DEFAULTS, SPECS)
         check_shard_settings(shard_index=cfg["shard_index"], shard_count=cfg["shard_count"],   # ValueError: exit 2
                              backend=cfg["backend"], boundary=cfg["boundary"])
@@ -95,6 +97,9 @@ class SwarmSimNode(LifecycleNode):
     def on_configure(self, state):
         """unconfigured -> inactive: the upload publisher, and the layout asked from field_world."""
         self.upload_pub = self.create_publisher(self._VisitUpload, UPLOAD_TOPIC, UPLOAD_QOS)
+        if self.config["heartbeat_period"] > 0:         # the hive notices a silent shard within seconds
+            self.heartbeat_pub = self.create_publisher(self._ShardHeartbeat, HEARTBEAT_TOPIC, HEARTBEAT_QOS)
+            self.create_timer(self.config["heartbeat_period"], self._beat)
         self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
                                           timeout=self.config["layout_timeout"])
         self.get_logger().info(f"shard {self.shard_index} of {self.shard_count}: wind {self.wind}, backend "
@@ -113,6 +118,14 @@ class SwarmSimNode(LifecycleNode):
         """active -> inactive: out of service; a sortie in flight still uploads, a new broadcast waits."""
         self.active = False
         return TransitionCallbackReturn.SUCCESS
+
+    def _beat(self):
+        msg = self._ShardHeartbeat(shard_index=self.shard_index, shard_count=self.shard_count, busy=self.busy)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        if self.shard is not None:
+            msg.experiment_id = self.shard.tracker.experiment_id
+            msg.sortie_index = int(self.shard.tracker.last_sortie)
+        self.heartbeat_pub.publish(sign_msg(msg, self.key) if self.key is not None else msg)
 
     @property
     def busy(self) -> bool:

@@ -20,6 +20,8 @@ SPECS = {
     "layout_timeout": ParamSpec("give up (exit 1) when field_world has not answered by then [s]",
                                 range=(0.1, 86400.0)),
     "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
+    "heartbeat_period": ParamSpec("seconds between two 'still alive' messages on swarm/heartbeat (0: none)",
+                                  range=(0.0, 60.0)),
     "autostart": ParamSpec("configure and activate at start-up (false: wait for `ros2 lifecycle set` or the "
                            "launch file)"),
 }

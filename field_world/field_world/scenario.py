@@ -31,6 +31,7 @@ Schema (keys marked * are optional)::
       sortie_duration: t_s
       dt: time step of both models
       start*: hive_uniform                   # robots start uniformly inside the hive
+      failure_rate*: 1/s                     # robot failures (default 0): fail, stop, never upload
     objective:
       metric: f1 | f2 | f3                   # eqs. (17), (18)
       sorties: beta
@@ -187,6 +188,9 @@ class SwarmSpec:
     sortie_duration: float
     dt: float
     start: str = "hive_uniform"
+    failure_rate: float = 0.0
+    """``swarm.failure_rate`` (1/s, default 0): each robot fails at this rate in any state, stops
+    and never returns; its visits happened but are never uploaded (issue 12)."""
 
     @property
     def steps_per_sortie(self) -> int:
@@ -470,7 +474,7 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
     layout = _layout_from_field(raw["field"], obj["targets"])
 
     sw = _require_mapping(raw["swarm"], "swarm")
-    _check_keys(sw, "swarm", ("robots", "k_fly", "sortie_duration", "dt"), ("start",))
+    _check_keys(sw, "swarm", ("robots", "k_fly", "sortie_duration", "dt"), ("start", "failure_rate"))
     robots = _number(sw["robots"], "swarm.robots", integer=True, positive=True)
     if robots > MAX_ROBOTS:
         raise ScenarioError(f"swarm.robots: {robots}; at most {MAX_ROBOTS} robots are supported")
@@ -480,6 +484,7 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
         sortie_duration=_number(sw["sortie_duration"], "swarm.sortie_duration", positive=True),
         dt=_number(sw["dt"], "swarm.dt", positive=True),
         start=sw.get("start", "hive_uniform"),
+        failure_rate=_number(sw.get("failure_rate", 0.0), "swarm.failure_rate", nonneg=True),
     )
     if swarm.start != "hive_uniform":
         raise ScenarioError(f"swarm.start: only 'hive_uniform' is supported, got {swarm.start!r}")
@@ -493,6 +498,9 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
         raise ScenarioError(f"swarm.dt: {swarm.dt} does not divide sortie_duration {swarm.sortie_duration} into whole steps")
     if swarm.k_fly * swarm.dt > 1:
         raise ScenarioError(f"swarm.k_fly: k_fly*dt = {swarm.k_fly * swarm.dt} exceeds 1 (not a probability)")
+    if swarm.failure_rate * swarm.dt > 1:
+        raise ScenarioError(f"swarm.failure_rate: failure_rate*dt = {swarm.failure_rate * swarm.dt} exceeds 1 "
+                            "(not a probability)")
 
     bounds = default_bounds(layout)
     if "bounds" in raw:

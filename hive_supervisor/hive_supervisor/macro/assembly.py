@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 
-def rate_matrix(grid, stencil, k_fly: float, *, lost_row: bool = False) -> sp.csr_matrix:
+def rate_matrix(grid, stencil, k_fly: float, *, lost_row: bool = False, failure_rate: float = 0.0) -> sp.csr_matrix:
     """``K`` of eq. (13), a (3m, 3m) CSR matrix (fly | hover | visits, eq. 10) on ``grid``.
 
     ``K[j, i] = k_ij`` for neighbours, ``K[i, i] = -(sum_j k_ij + loss_i + k_hov,i)``
@@ -36,7 +36,9 @@ def rate_matrix(grid, stencil, k_fly: float, *, lost_row: bool = False) -> sp.cs
     ``k_hov,i`` (visits are produced, not robots). With ``lost_row=True`` one
     extra row/column (index 3m) accumulates the lost robots (eq. 4), making the fly
     and hover columns robot-conserving. ``stencil`` holds the rates of
-    :func:`hive_supervisor.macro.rates.transfer_rates` on ``grid``.
+    :func:`hive_supervisor.macro.rates.transfer_rates` on ``grid``. ``failure_rate``
+    lambda > 0 (issue 12) adds the failure reactions ``B^i_fly -> 0``, ``B^i_hov -> 0``:
+    ``-lambda`` on the fly and (flower-cell) hover diagonals, not counted in the lost row.
     """
     st = stencil
     m = grid.size
@@ -53,6 +55,10 @@ def rate_matrix(grid, stencil, k_fly: float, *, lost_row: bool = False) -> sp.cs
     rows += [m + f, 2 * m + f, f, m + f]
     cols += [f, f, m + f, m + f]
     vals += [st.k_hov[f], st.k_hov[f], np.full(f.size, k_fly), np.full(f.size, -k_fly)]
+    if failure_rate > 0:
+        rows += [cells, m + f]
+        cols += [cells, m + f]
+        vals += [np.full(m, -float(failure_rate)), np.full(f.size, -float(failure_rate))]
     n = 3 * m
     if lost_row:
         lossy = np.flatnonzero(st.loss)

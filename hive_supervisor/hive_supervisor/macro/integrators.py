@@ -19,6 +19,17 @@ quadrature: with explicit Euler at step ``dt``
 3M system. Losses across the boundary (eq. 4) are accumulated the same way. The
 Euler functions therefore return ``acc = sum_{n<N} fly_n``; visits are
 ``dt k_hov acc`` and the loss ``dt loss . acc``.
+
+Robot failures (issue 12, ``failure_rate`` lambda > 0): the loss reaction
+``B^i_fly -> 0``, ``B^i_hov -> 0`` at rate lambda adds ``-lambda I`` to the fly and hover
+blocks of ``K``. It commutes with ``K``, so ``exp((K - lambda I) t) = exp(-lambda t) exp(K t)``
+exactly; the Euler recursion integrates it the same way, exactly: one step is
+``q P`` with ``q = exp(-lambda dt)`` (``P`` the Euler step of eq. 13), so
+``fly_n = q^n fly_n^(0)``. :func:`euler_coefficients` and :func:`euler_step_matrix` take
+``failure_rate`` and return the coefficients of ``q P``; for the compiled kernels, whose
+hover update is ``h - kf h + kh f``, the hover population is carried rescaled by
+``s = (1 - q + q kf) / (q kf)`` (:func:`failure_hover_scale`), which makes ``q P`` fit that
+form (coefficients ``q a, q cW, .., 1 - q + q kf, q kh / s``).
 """
 
 from __future__ import annotations
@@ -49,7 +60,15 @@ def positivity_substeps(stencil, dt: float) -> int:
     return max(1, int(math.ceil(dt * rmax / 0.999)))
 
 
-def euler_coefficients(grid, stencil, k_fly: float, dt: float) -> tuple:
+def failure_hover_scale(kf, q):
+    """``s = (1 - q + q kf) / (q kf)`` where ``kf > 0`` (1 elsewhere): the factor between the
+    compiled kernels' hover variable and the hover population under failures (see the module
+    docstring); ``kf = dt k_fly`` (padded grid), ``q = exp(-lambda dt)``."""
+    kf = np.asarray(kf, dtype=float)
+    return np.where(kf > 0, (1.0 - q + q * kf) / np.where(kf > 0, q * kf, 1.0), 1.0)
+
+
+def euler_coefficients(grid, stencil, k_fly: float, dt: float, failure_rate: float = 0.0) -> tuple:
     """dt-scaled coefficients of one explicit-Euler step of eq. (13) (fly | hover part of
     eq. 12) on the padded ``(ny+2, nx+2)`` grid: ``(a, cW, cE, cS, cN, kf, kh)`` with
 
@@ -60,6 +79,10 @@ def euler_coefficients(grid, stencil, k_fly: float, dt: float) -> tuple:
     rate of the west neighbour into ``c``) and so on, ``kf = dt k_fly`` on flower cells
     (eq. 9) and ``kh = dt k_hov`` (eq. 8). The ghost border is zero. These are the
     inputs of the numba kernels and of :class:`hive_supervisor.gradient.SortieAdjoint`.
+
+    ``failure_rate`` lambda > 0: the coefficients of ``q P`` (``q = exp(-lambda dt)``) with the
+    hover variable rescaled by :func:`failure_hover_scale` (module docstring); needs
+    ``k_fly > 0``. With ``failure_rate = 0`` the arrays are exactly those above.
     """
     st = stencil
     ny, nx = grid.ny, grid.nx
@@ -74,12 +97,20 @@ def euler_coefficients(grid, stencil, k_fly: float, dt: float) -> tuple:
     cN[:-1, :] = R[3][1:, :]   # from north neighbour, moving south
     kf = pad(np.where(grid.flower, dt * k_fly, 0.0))
     kh = pad(dt * st.k_hov)
+    if failure_rate > 0:
+        if not k_fly > 0:
+            raise ValueError("failure_rate > 0 needs k_fly > 0 (the Euler kernels' hover rescaling)")
+        q = math.exp(-failure_rate * dt)
+        s = failure_hover_scale(kf, q)
+        kf2 = np.where(kf > 0, 1.0 - q + q * kf, 0.0)
+        return q * a, q * cW, q * cE, q * cS, q * cN, kf2, q * kh / s
     return a, cW, cE, cS, cN, kf, kh
 
 
-def euler_step_matrix(grid, stencil, k_fly: float, dt: float) -> sp.csr_matrix:
+def euler_step_matrix(grid, stencil, k_fly: float, dt: float, failure_rate: float = 0.0) -> sp.csr_matrix:
     """``P = I + dt A`` of the (fly | hover) explicit-Euler recursion of eq. (13), CSR (2m, 2m)
-    (``A`` the fly and hover blocks of ``K``, :func:`hive_supervisor.macro.assembly.rate_matrix`)."""
+    (``A`` the fly and hover blocks of ``K``, :func:`hive_supervisor.macro.assembly.rate_matrix`);
+    ``exp(-failure_rate dt) P`` with failures (module docstring)."""
     st = stencil
     m = grid.size
     cells = np.arange(m)
@@ -96,14 +127,17 @@ def euler_step_matrix(grid, stencil, k_fly: float, dt: float) -> sp.csr_matrix:
     hov_off = np.setdiff1d(cells, f)   # hover species off flowers: identity (always 0)
     rows.append(m + hov_off); cols.append(m + hov_off); vals.append(np.ones(hov_off.size))
     P = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * m, 2 * m))
-    return P.tocsr()
+    P = P.tocsr()
+    if failure_rate > 0:
+        P = P * math.exp(-failure_rate * dt)
+    return P
 
 
-def run_euler_numpy(grid, stencil, k_fly, fly0, n_steps, dt):
+def run_euler_numpy(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate=0.0):
     """``n_steps`` explicit-Euler steps from ``(fly0, 0)`` by sparse products with
     :func:`euler_step_matrix`; returns ``(fly, hover, acc)``, each (m,)."""
     m = grid.size
-    P = euler_step_matrix(grid, stencil, k_fly, dt)
+    P = euler_step_matrix(grid, stencil, k_fly, dt, failure_rate)
     s = np.concatenate([fly0, np.zeros(m)])
     s2 = np.empty_like(s)
     acc = np.zeros(m)
@@ -115,15 +149,19 @@ def run_euler_numpy(grid, stencil, k_fly, fly0, n_steps, dt):
     return s[:m].copy(), s[m:].copy(), acc
 
 
-def run_euler_numba(grid, stencil, k_fly, fly0, n_steps, dt):
+def run_euler_numba(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate=0.0):
     """:func:`run_euler_numpy` by the compiled stencil kernel (one parameter set)."""
     from . import _kernels as kern
-    C = np.stack(euler_coefficients(grid, stencil, k_fly, dt))      # (7, ny+2, nx+2)
+    C = np.stack(euler_coefficients(grid, stencil, k_fly, dt, failure_rate))      # (7, ny+2, nx+2)
     S = np.zeros((2,) + C.shape[1:])
     S[0, 1:-1, 1:-1] = fly0.reshape(grid.ny, grid.nx)
     acc = kern.euler_single(C, S, n_steps)
     cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
-    return cut(S[0]), cut(S[1]), cut(acc)
+    hov = S[1]
+    if failure_rate > 0:          # the kernel's hover variable is the population / s
+        kf = np.pad(np.where(grid.flower, dt * k_fly, 0.0).reshape(grid.ny, grid.nx), 1)
+        hov = hov * failure_hover_scale(kf, math.exp(-failure_rate * dt))
+    return cut(S[0]), cut(hov), cut(acc)
 
 
 CHUNK_MAX_CELLS = 1500
@@ -133,7 +171,7 @@ chunks of 16 sets through the 16-wide kernel (its working set, ~1.5 MB at the pa
 machine); on larger grids every set is a single call."""
 
 
-def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1) -> np.ndarray:
+def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1, failure_rate=0.0) -> np.ndarray:
     """``acc`` (m, B) of :func:`run_euler_numba` for each stencil, all from ``fly0`` (m,).
 
     Work items run on ``threads`` threads (the kernels release the GIL), handed out one
@@ -144,7 +182,8 @@ def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1) -
     call -- never a padded chunk, so a batch of any size costs at most its single calls.
     Both kernels evaluate each cell's update by the same expression, so the result is
     bit-identical to the single calls (checked in the tests) and does not depend on the
-    thread count. A work item builds its coefficients just before its call.
+    thread count. A work item builds its coefficients just before its call
+    (:func:`euler_coefficients` with ``failure_rate``).
     """
     from . import _kernels as kern
     B = len(stencils)
@@ -164,7 +203,7 @@ def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1) -
     def run_item(idx):
         if len(idx) == 1:
             b = idx[0]
-            C = np.stack(euler_coefficients(grid, stencils[b], k_fly, dt))
+            C = np.stack(euler_coefficients(grid, stencils[b], k_fly, dt, failure_rate))
             S = np.zeros((2, ny2, nx2))
             S[0] = fly0_pad
             acc = kern.euler_single(C, S, n_steps)
@@ -172,7 +211,7 @@ def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1) -
             return
         C = np.empty((7, ny2, nx2, nb_))
         for k, b in enumerate(idx):
-            C[..., k] = np.stack(euler_coefficients(grid, stencils[b], k_fly, dt))
+            C[..., k] = np.stack(euler_coefficients(grid, stencils[b], k_fly, dt, failure_rate))
         S = np.zeros((2, ny2, nx2, nb_))
         S[0] = fly0_pad[:, :, None]
         acc = kern.euler_batch(C.reshape(7, ny2, nx2 * nb_), S.reshape(2, ny2, nx2 * nb_), n_steps)

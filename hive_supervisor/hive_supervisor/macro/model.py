@@ -10,6 +10,7 @@ initial condition of Section IV.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 
@@ -35,10 +36,13 @@ class MacroResult:
     """State of the macro model at the end of a run, on the layout's cells.
 
     ``fly``, ``hover``, ``visits`` are (M,) arrays (``visits`` counts the visits
-    accrued during the run, ``mu_V(t) - mu_V(0)``); ``lost`` is the expected number
+    accrued during the run, ``mu_V(t) - mu_V(0)``: the visits actually made, flowers
+    pollinated); ``lost`` is the expected number
     of robots that left the domain (eq. 4; for ``scheme="accurate"``: lost past the
     margin's outer edge or still flying in the margin); ``steps`` the Euler steps taken
-    (0 for ``expm``).
+    (0 for ``expm``). ``recorded_visits`` (M,): the expected visits uploaded at the end
+    of the run, made by robots that did not fail (equal to ``visits`` -- the same array --
+    when ``failure_rate`` is 0); ``failed``: the expected number of robots that failed.
     """
 
     fly: np.ndarray
@@ -46,6 +50,8 @@ class MacroResult:
     visits: np.ndarray
     lost: float
     steps: int
+    recorded_visits: np.ndarray | None = None
+    failed: float = 0.0
 
 
 class MacroModel:
@@ -85,11 +91,32 @@ class MacroModel:
     threads : int or None
         Threads for :meth:`sortie_visits_batch` with the numba backend (default: the
         number of CPU cores); results do not depend on it.
+    failure_rate : float
+        Robot failures (issue 12), lambda in 1/s (default 0: none, every result as before).
+        A robot fails at rate lambda in any state, stops and never returns; the visits it
+        made happened (they stay in ``visits``) but are never uploaded.
+
+    Failures (the derivation). The failure reactions ``B^i_fly -> 0``, ``B^i_hov -> 0`` at
+    rate lambda are a loss term ``-lambda I`` on the fly and hover blocks of ``K`` (eq. 13),
+    exact for independent robots: each robot is alive at ``t`` with probability
+    ``exp(-lambda t)`` whatever its state, so ``mu_lambda(t) = exp(-lambda t) mu_0(t)`` for the
+    fly and hover populations (``-lambda I`` commutes with ``K``). The visits made are
+    ``V_i = int_0^{t_s} k_hov,i exp(-lambda t) fly_0,i(t) dt`` (eq. 19 with the loss). A visit
+    made at ``t`` is uploaded only if its robot survives to the end of the sortie,
+    probability ``exp(-lambda (t_s - t))`` (memoryless failures, independent of the robot's
+    path), so the recorded-visit quadrature weights the visit rate by that factor:
+    ``R_i = int_0^{t_s} k_hov,i exp(-lambda t) fly_0,i(t) exp(-lambda (t_s - t)) dt
+    = exp(-lambda t_s) V_i(lambda = 0)``. The Euler recursion does the same exactly at
+    the grid times (``fly_n = exp(-lambda n dt) fly_n^(0)``, see
+    :mod:`hive_supervisor.macro.integrators`), so ``R = exp(-lambda t_s) V^(0)`` holds
+    to rounding for every scheme and integrator. :meth:`simulate` therefore runs the
+    model twice when lambda > 0 (with and without the loss); :meth:`sortie_visits` (what
+    the optimiser plans with: flowers pollinated) runs once.
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, scheme="paper", integrator="euler",
                  drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None, boundary=None,
-                 accurate_options=None):
+                 accurate_options=None, failure_rate=0.0):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
         if integrator not in INTEGRATORS:
@@ -104,6 +131,9 @@ class MacroModel:
         self.integrator = integrator
         self.drift = finite_vector2(drift, "drift")
         self.boundary_loss = bool(boundary_loss)
+        self.failure_rate = finite_number(failure_rate, "failure_rate", nonneg=True)
+        if self.failure_rate > 0 and not self.k_fly > 0:
+            raise ValueError("failure_rate > 0 needs k_fly > 0")
         if backend == "auto":
             backend = "numba" if numba_available() else "numpy"
         elif backend == "numba" and not numba_available():
@@ -136,9 +166,12 @@ class MacroModel:
 
     @classmethod
     def from_scenario(cls, scenario, **kwargs) -> "MacroModel":
-        """A model of ``scenario.layout`` with the scenario's k_fly, t_s and dt (overridable)."""
+        """A model of ``scenario.layout`` with the scenario's k_fly, t_s, dt and failure rate
+        (overridable)."""
         sw = scenario.swarm
         args = dict(k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt)
+        if getattr(sw, "failure_rate", 0.0):
+            args["failure_rate"] = sw.failure_rate
         args.update(kwargs)
         return cls(scenario.layout, **args)
 
@@ -169,18 +202,21 @@ class MacroModel:
         :func:`hive_supervisor.macro.assembly.rate_matrix`. With ``lost_row=True`` one
         extra row/column (index 3M) accumulates the lost robots. For ``scheme="fine"``
         the matrix is that of the internal grid."""
-        return rate_matrix(self.grid, self.stencil(params), self.k_fly, lost_row=lost_row)
+        return rate_matrix(self.grid, self.stencil(params), self.k_fly, lost_row=lost_row,
+                           failure_rate=self.failure_rate)
 
     def euler_coefficients(self, stencil: Stencil, dt: float) -> tuple:
         """dt-scaled coefficients ``(a, cW, cE, cS, cN, kf, kh)`` of one explicit-Euler step of
         eq. (13) for ``stencil`` on the padded ``(ny+2, nx+2)`` internal grid; see
-        :func:`hive_supervisor.macro.integrators.euler_coefficients`."""
-        return euler_coefficients(self.grid, stencil, self.k_fly, dt)
+        :func:`hive_supervisor.macro.integrators.euler_coefficients` (with the model's
+        ``failure_rate``)."""
+        return euler_coefficients(self.grid, stencil, self.k_fly, dt, self.failure_rate)
 
     def euler_step_matrix(self, stencil: Stencil, dt: float) -> sp.csr_matrix:
         """``P = I + dt A`` of the (fly | hover) Euler recursion, CSR (2M, 2M); see
-        :func:`hive_supervisor.macro.integrators.euler_step_matrix`."""
-        return euler_step_matrix(self.grid, stencil, self.k_fly, dt)
+        :func:`hive_supervisor.macro.integrators.euler_step_matrix` (with the model's
+        ``failure_rate``)."""
+        return euler_step_matrix(self.grid, stencil, self.k_fly, dt, self.failure_rate)
 
     # ------------------------------------------------------------------ initial condition
     def initial_fly(self, n_robots) -> np.ndarray:
@@ -202,13 +238,15 @@ class MacroModel:
             return self.steps_per_sortie
         return int(round(float(t) / self.dt))
 
-    def _run(self, params, n_robots, t=None):
-        """Internal-grid run: returns (fly, hover, visits, lost, steps)."""
+    def _run(self, params, n_robots, t=None, failure_rate=None):
+        """Internal-grid run: returns (fly, hover, visits, lost, steps); ``failure_rate``
+        defaults to the model's."""
+        lam = self.failure_rate if failure_rate is None else failure_rate
         st = self.stencil(params)
         fly0 = self.initial_fly(n_robots)
         if self.integrator == "expm":
             m = self.num_internal
-            K = self.rate_matrix(params, lost_row=True)
+            K = rate_matrix(self.grid, st, self.k_fly, lost_row=True, failure_rate=lam)
             mu0 = np.zeros(3 * m + 1)
             mu0[:m] = fly0
             tt = self.sortie_duration if t is None else float(t)
@@ -218,18 +256,39 @@ class MacroModel:
         n_steps = self._euler_steps(t) * nsub
         dt = self.dt / nsub
         run = run_euler_numba if self.backend == "numba" else run_euler_numpy
-        fly, hov, acc = run(self.grid, st, self.k_fly, fly0, n_steps, dt)
+        fly, hov, acc = (run(self.grid, st, self.k_fly, fly0, n_steps, dt, lam) if lam > 0
+                         else run(self.grid, st, self.k_fly, fly0, n_steps, dt))
         return fly, hov, dt * st.k_hov * acc, float(dt * st.loss @ acc), n_steps
 
     # ------------------------------------------------------------------ public API
     def simulate(self, params, n_robots, *, t=None) -> MacroResult:
-        """Run one sortie (or ``t`` seconds) from the hive; the state on the layout's cells."""
+        """Run one sortie (or ``t`` seconds) from the hive; the state on the layout's cells
+        (``recorded_visits``: see :class:`MacroResult` and the class docstring)."""
         fly, hov, vis, lost, steps = self._run(params, n_robots, t)
         fly_field = self.aggregate(fly)
+        failed = 0.0
+        if self.failure_rate > 0:
+            failed = float(self.initial_fly(n_robots).sum() - fly.sum() - hov.sum() - lost)
         if not self.grid.uniform:      # robots flying in the margin are outside the domain too
             lost += float(fly.sum() - fly_field.sum())
-        return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=self.aggregate(vis),
-                           lost=lost, steps=steps)
+        visits = self.aggregate(vis)
+        recorded = visits
+        if self.failure_rate > 0:
+            if self.integrator == "expm":
+                tt = self.sortie_duration if t is None else float(t)
+            else:                  # the Euler grid's end time (round(t / dt) steps of dt)
+                tt = self._euler_steps(t) * self.dt
+            vis0 = self._run(params, n_robots, t, failure_rate=0.0)[2]
+            recorded = math.exp(-self.failure_rate * tt) * self.aggregate(vis0)
+        return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=visits,
+                           lost=lost, steps=steps, recorded_visits=recorded, failed=failed)
+
+    def sortie_recorded_visits(self, params, n_robots) -> np.ndarray:
+        """Expected visits per cell uploaded at the end of one sortie (made by robots that
+        did not fail), (M,): ``exp(-lambda t_s)`` times the visits without failures."""
+        vis0 = self._run(params, n_robots, None, failure_rate=0.0)[2]
+        tt = self.sortie_duration if self.integrator == "expm" else self.steps_per_sortie * self.dt
+        return math.exp(-self.failure_rate * tt) * self.aggregate(vis0)
 
     def sortie_state(self, params, n_robots, *, t=None):
         """``(fly, hover, visits)`` at ``t_s`` (or ``t``), each (M,); ``visits`` is
@@ -269,8 +328,14 @@ class MacroModel:
         n_steps = self.steps_per_sortie * nsub
         sts = [self.stencil(p) for p in plist]
         run = run_euler_numba_batch_padded if padded else run_euler_numba_batch
-        acc = run(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
-                                    threads=self.threads)                  # (M_int, B)
+        if self.failure_rate > 0 and padded:
+            raise ValueError("the padded batch kernel (benchmark only) has no failure_rate")
+        if self.failure_rate > 0:
+            acc = run(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
+                      threads=self.threads, failure_rate=self.failure_rate)
+        else:
+            acc = run(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
+                      threads=self.threads)                  # (M_int, B)
         kh = np.stack([st.k_hov for st in sts], axis=-1)
         vis = (dt * kh * acc).T
         if self.refine == 1 and self.grid.uniform:

@@ -71,6 +71,40 @@ def test_gradient_matches_finite_differences(small, scheme, shared, metric):
     assert np.any(np.abs(g) > 1e-8)    # not trivially zero
 
 
+@pytest.mark.parametrize("scheme,shared,metric,checkpoint", [("paper", True, "f2", False), ("paper", False, "f1", 7),
+                                                              ("fine", False, "f3", False)])
+def test_gradient_with_failures_matches_finite_differences(small, scheme, shared, metric, checkpoint):
+    """Robot failures (failure_rate > 0, issue 12): the adjoint of the recursion with the loss
+    term gives the visits made (the macro model's) and exact gradients, stored or checkpointed;
+    the failures change the visits (the test can fail if the term is ignored)."""
+    lam = 1.0 / 40.0
+    m = macro(small, scheme=scheme, drift=(0.5, -0.7), failure_rate=lam)
+    m0 = macro(small, scheme=scheme, drift=(0.5, -0.7))
+    q = small.layout.num_rows
+    p = P0 if not shared else P0.__class__(P0.speed, P0.diffusion, [0.9] * q, P0.beacon_x, P0.beacon_y, 2)
+    adj = SortieAdjoint(m, 300, shared_k_hov=shared, checkpoint=checkpoint)
+    target = small.layout.target_visits_per_cell
+
+    def L(x):
+        return surrogate(metric, m.sortie_visits(params_from_continuous(x, p.switch_row, q), 300), target, width=3.0)[0]
+
+    v0 = m.sortie_visits(p, 300)
+    assert v0.sum() < 0.9 * m0.sortie_visits(p, 300).sum()
+    _, dS = surrogate(metric, v0, target, width=3.0)
+    v, g = adj.value_and_grad(p, dS)
+    np.testing.assert_allclose(v, v0, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(adj.visits(p), v0, rtol=1e-12, atol=1e-9)
+    x0 = continuous_vector(p, shared)
+    for k in range(x0.size):
+        h = 1e-4 * max(1.0, abs(x0[k]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[k] += h
+        xm[k] -= h
+        fd = (L(xp) - L(xm)) / (2 * h)
+        assert g[k] == pytest.approx(fd, rel=2e-4, abs=1e-7 * (1 + abs(fd))), (k, g[k], fd)
+    assert np.any(np.abs(g) > 1e-8)
+
+
 def test_surrogates_tend_to_the_metrics():
     rng = np.random.default_rng(3)
     target = np.r_[np.zeros(5), np.full(40, 100.0), np.full(20, 50.0)]

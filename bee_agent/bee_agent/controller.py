@@ -6,9 +6,10 @@ time step ``dt`` after moving the flying robots by eq. (2).
 
 The rules (Section II-C, Section III-A)
 --------------------------------------
-A robot is in one of three states: :data:`FLYING`, :data:`HOVERING` (stationary at a
-flower, pollinating) or :data:`LOST` (left the domain under an absorbing boundary; it
-takes no further part in the sortie).
+A robot is in one of four states: :data:`FLYING`, :data:`HOVERING` (stationary at a
+flower, pollinating), :data:`LOST` (left the domain under an absorbing boundary; it
+takes no further part in the sortie) or :data:`FAILED` (robot failures, issue 12: it
+failed, stopped and never returns; its visits are never uploaded).
 
 * **Start hovering.** A robot flying over plant row ``j`` starts hovering with
   probability ``k_hov,j * dt`` per time step. Row membership is cell based: the robot
@@ -50,6 +51,7 @@ import numpy as np
 FLYING = 0
 HOVERING = 1
 LOST = 2
+FAILED = 3
 
 STATE_DTYPE = np.int8
 
@@ -76,6 +78,14 @@ def hover_probability_per_cell(layout, k_hov_per_row, dt) -> np.ndarray:
     table = np.zeros(layout.num_cells + 1)
     table[:-1] = p_row[np.asarray(layout.row_of_cell, dtype=np.int64)]
     return table
+
+
+def failure_probability(failure_rate, dt) -> float:
+    """Per-step failure probability ``lambda dt`` (checked to be a probability)."""
+    p = float(failure_rate) * float(dt)
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"failure_rate * dt = {p} is not a probability")
+    return p
 
 
 def resume_probability(k_fly, dt) -> float:

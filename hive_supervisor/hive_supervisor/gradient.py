@@ -21,6 +21,14 @@ Within one sortie the parameters are constant and the macro-continuous model
 
 ``r_v`` is discrete and has no gradient; callers enumerate or perturb it.
 
+Robot failures (``model.failure_rate`` lambda > 0, issue 12): the forward pass is the
+recursion ``q P`` (``q = exp(-lambda dt)``) of
+:func:`hive_supervisor.macro.integrators.euler_coefficients`, whose visits are the visits
+made (flowers pollinated); every coefficient then carries the factor ``q`` and the hover
+coefficient also ``1/s`` (the kernels' rescaled hover variable), so the closed-form
+sensitivities above are multiplied by ``q`` (and ``dL/dk_hov``'s hover part by ``q/s``):
+still exact. lambda is a property of the swarm, not a planned parameter.
+
 Checkpointing (``SortieAdjoint(..., checkpoint=...)``): instead of all ``T`` flying
 populations (``T x (ny+2)(nx+2)`` numbers: 24 kB per cell at 3000 steps, 2.1 GB at the
 100x field) the forward pass keeps the full state (fly, hover) every ``K`` steps
@@ -40,9 +48,13 @@ The continuous parameters are ordered ``[v, D, k_hov (1 shared or Q per row), x_
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from bee_agent.params import SortieParams
+
+from .macro.integrators import failure_hover_scale
 
 try:  # numba is a project requirement; the numpy fallback is slow but exact
     import numba as _nb
@@ -411,7 +423,14 @@ class SortieAdjoint:
         g = np.asarray(dL_dV, dtype=float).reshape(-1)
         g_int = m.grid.to_internal(g)
         g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
-        gk = np.ascontiguousarray(kh * g_pad)
+        lam = float(getattr(m, "failure_rate", 0.0))
+        if lam > 0:   # coefficients of q P with the hover variable rescaled (integrators docstring)
+            q = math.exp(-lam * dt)
+            kf0 = np.pad(np.where(m.grid.flower, dt * m.k_fly, 0.0).reshape(m.ny, m.nx), 1)
+            s_hov = failure_hover_scale(kf0, q)
+            gk = np.ascontiguousarray(np.pad((dt * st.k_hov).reshape(m.ny, m.nx), 1) * g_pad)
+        else:
+            gk = np.ascontiguousarray(kh * g_pad)
         if isinstance(F, tuple):      # checkpoints: recompute each segment, last first
             _, C, CK, K, n_steps = F
             L = np.zeros((2,) + a.shape)
@@ -431,6 +450,10 @@ class SortieAdjoint:
         dr = dt * (np.stack([SE, SW, SN, SS]) - S0[None, :])   # stencil order E, W, N, S
         dloss = -dt * S0
         dkh = dt * (SH - S0) + dt * g_int * acc
+        if lam > 0:   # every coefficient carries q; the hover coefficient kh also 1/s
+            dr = q * dr
+            dloss = q * dloss
+            dkh = dt * (q * SH / cut(s_hov) - q * S0) + dt * g_int * acc
         return np.array([float((dr * d_r).sum() + dloss @ d_l + dkh @ d_k)
                          for d_r, d_l, d_k in self._dstencil(p)])
 

@@ -32,7 +32,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 from llvmlite import ir
 
-from bee_agent.controller import LOST
+from bee_agent.controller import FAILED, LOST
 
 try:  # numpy's ziggurat tables, as shipped with numba's Generator support
     from numba.np.random._constants import (ki_double, wi_double, fi_double,
@@ -51,6 +51,7 @@ except Exception:  # pragma: no cover - depends on numba internals
     HAVE_TABLES = False
 
 _LOST = np.int8(LOST)
+_FAILED = np.int8(FAILED)
 
 # ---------------------------------------------------------------------------------------
 # numpy's PCG64 and ziggurat, inline
@@ -315,8 +316,8 @@ def hypot_matches_libm(n=20000, seed=12345) -> bool:
 @njit(cache=True, nogil=True)
 def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cbuf, x, y, state,
                   visits, n_steps, dt, sigma, speed, bx, by, switch_x, wx, wy, ox, oy, l, nx, ny,
-                  table, p_resume, absorbing, fast_hypot):
-    """Run ``n_steps`` steps of the micro model in place.
+                  table, p_resume, absorbing, fast_hypot, p_fail, ev_id, ev_cell, ev_n):
+    """Run ``n_steps`` steps of the micro model in place; returns the steps run.
 
     ``st``: PCG64 state, uint64 (4,) = state hi, state lo, inc hi, inc lo (advanced in
     place). ``(f_id, f_x, f_y)``: the flying list (robot id and position, in list
@@ -327,6 +328,14 @@ def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cb
     ``visits``: (M,) float64, incremented. ``table``: (M + 1,) hover probabilities per
     cell. The rest are the scalars of eqs. (1)-(2) and of the layout's grid (cell
     lookup as in ``FieldLayout.cell_index``: ``floor((x - x0) / l)``).
+
+    Failures (``p_fail = lambda dt > 0``): first in every step one uniform per flying robot
+    (flying-list order), then one per hovering robot (hovering-list order); a robot with
+    ``u < p_fail`` fails (state FAILED, position written, leaves the lists). Every visit
+    is logged as ``(ev_id, ev_cell)[ev_n[0]]``; when the log could overflow in a step (it
+    has fewer than ``n_fly`` free entries) the kernel stops before that step and returns
+    the steps run, so the caller can grow the log and continue. ``p_fail = 0``: no draws,
+    no log (the streams of a run without failures).
     """
     s_hi, s_lo, i_hi, i_lo = st[0], st[1], st[2], st[3]
     c2_hi, c2_lo = _pair_increment(i_hi, i_lo)
@@ -334,7 +343,43 @@ def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cb
     l_pow2 = math.frexp(l)[0] == 0.5
     n_fly = counts[0]
     n_hov = counts[1]
+    done = 0
+    ev_cap = ev_id.size
     for _step in range(n_steps):
+        if p_fail > 0.0:
+            if ev_n[0] + n_fly + n_hov > ev_cap:
+                break
+            # (0) failure test: flying list, then hovering list
+            w = 0
+            for k in range(n_fly):
+                s_hi, s_lo, u = _pcg_double(s_hi, s_lo, i_hi, i_lo)
+                if u < p_fail:
+                    i = f_id[k]
+                    x[i] = f_x[k]
+                    y[i] = f_y[k]
+                    state[i] = _FAILED
+                    continue
+                if w != k:
+                    f_id[w] = f_id[k]
+                    f_x[w] = f_x[k]
+                    f_y[w] = f_y[k]
+                w += 1
+            n_fly = w
+            w = 0
+            for k in range(n_hov):
+                s_hi, s_lo, u = _pcg_double(s_hi, s_lo, i_hi, i_lo)
+                if u < p_fail:
+                    i = h_id[k]
+                    x[i] = h_x[k]
+                    y[i] = h_y[k]
+                    state[i] = _FAILED
+                    continue
+                if w != k:
+                    h_id[w] = h_id[k]
+                    h_x[w] = h_x[k]
+                    h_y[w] = h_y[k]
+                w += 1
+            n_hov = w
         # (1) move every flying robot by eq. (2) (flying-list order: 2 normals each)
         for k in range(n_fly):
             s_hi, s_lo, zx, zy = _pcg_normal_pair(s_hi, s_lo, i_hi, i_lo, c2_hi, c2_lo)
@@ -382,6 +427,11 @@ def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cb
                     s_hi, s_lo, u = _pcg_double(s_hi, s_lo, i_hi, i_lo)
                     if u < p:
                         visits[c] += 1.0
+                        if p_fail > 0.0:
+                            e = ev_n[0]
+                            ev_id[e] = f_id[k]
+                            ev_cell[e] = c
+                            ev_n[0] = e + 1
                         s_id[n_start] = f_id[k]
                         s_x[n_start] = f_x[k]
                         s_y[n_start] = f_y[k]
@@ -414,10 +464,12 @@ def sortie_kernel(st, f_id, f_x, f_y, h_id, h_x, h_y, counts, s_id, s_x, s_y, cb
             w2 += 1
         n_fly = w
         n_hov = w2
+        done += 1
     counts[0] = n_fly
     counts[1] = n_hov
     st[0] = s_hi
     st[1] = s_lo
+    return done
 
 
 # ---------------------------------------------------------------------------------------

@@ -27,6 +27,13 @@ in every step, in this order:
 (See :mod:`bee_agent.controller`; the order "move, hover, resume" is the one of the
 project's model notes.)
 
+Robot failures (issue 12, ``failure_rate`` lambda > 0, default 0): before the move of
+every step each robot (flying or hovering) fails with probability ``lambda dt``; a failed
+robot stops where it is (state ``FAILED``) and never returns. Its visits happened
+(:attr:`SortieResult.visits`) but are never uploaded: :attr:`SortieResult.recorded_visits`
+counts only the visits of robots that did not fail (robots lost under an absorbing
+boundary keep theirs, as before).
+
 Boundary: ``"unbounded"`` (the paper: the environment is unbounded; a robot outside
 the domain cannot visit flowers but keeps flying and may diffuse back) or
 ``"absorbing"`` (a robot that ends a move outside the domain is lost for the rest of
@@ -39,6 +46,9 @@ entropy=seed, spawn_key=(sortie_index, run_index, shard_index))))``
 (:func:`sortie_seed_sequence`). Random numbers are consumed in a fixed order:
 
 * ``rng.random((n, 2))`` for the start positions (x then y per robot);
+* per step, only when ``failure_rate > 0``: ``rng.random(n_fly)`` then
+  ``rng.random(n_hov)`` for the failure test (flying list, then hovering list), so the
+  streams without failures are those of before;
 * per step: ``rng.standard_normal((n_fly, 2))`` for the flying robots (x then y per
   robot), then one ``rng.random()`` per flying robot in a cell with ``k_hov > 0``,
   then one per hovering robot -- each time in the order of the flying / hovering
@@ -65,9 +75,9 @@ import numpy as np
 
 from bee_agent.checks import finite_number, finite_vector2
 from bee_agent.shares import shard_share
-from bee_agent.controller import (FLYING, HOVERING, LOST, STATE_DTYPE, controller_step,
-                                  hover_probability_per_cell, rebuild_lists, record_visits,
-                                  resume_probability)
+from bee_agent.controller import (FAILED, FLYING, HOVERING, LOST, STATE_DTYPE, controller_step,
+                                  failure_probability, hover_probability_per_cell, rebuild_lists,
+                                  record_visits, resume_probability)
 from bee_agent.velocity import velocity_field
 
 BOUNDARIES = ("unbounded", "absorbing")
@@ -125,8 +135,10 @@ def block_seed_sequence(seed, sortie_index=1, run_index=0, shard_index=0, block_
 class SortieResult:
     """Outcome of one simulated sortie (one shard).
 
-    ``visits`` (M,) float64 integer counts per cell; ``n_robots`` robots flown;
-    ``n_flying``/``n_hovering``/``n_lost`` their states at the end; ``steps`` and
+    ``visits`` (M,) float64 integer counts per cell (visits made); ``recorded_visits`` (M,)
+    the visits of robots that did not fail (what the shard uploads; the same array as
+    ``visits`` without failures); ``n_robots`` robots flown;
+    ``n_flying``/``n_hovering``/``n_lost``/``n_failed`` their states at the end; ``steps`` and
     ``t_simulated = steps * dt``. With ``return_positions=True`` also the start and end
     positions and end states of every robot.
     """
@@ -148,6 +160,8 @@ class SortieResult:
     x: np.ndarray | None = field(default=None, repr=False)
     y: np.ndarray | None = field(default=None, repr=False)
     state: np.ndarray | None = field(default=None, repr=False)
+    recorded_visits: np.ndarray | None = field(default=None, repr=False)
+    n_failed: int = 0
 
     @property
     def total_visits(self) -> float:
@@ -187,10 +201,12 @@ class MicroModel:
         fly independently on ``threads`` threads (:meth:`simulate`) and their visit counts
         are summed (exact: integer counts). The result depends on ``B`` (other streams than
         unblocked) but not on the thread count.
+    failure_rate : float
+        Robot failures, 1/s (default 0; see the module docstring).
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, wind=(0.0, 0.0),
-                 boundary="unbounded", backend="auto", blocks=None):
+                 boundary="unbounded", backend="auto", blocks=None, failure_rate=0.0):
         if boundary not in BOUNDARIES:
             raise ValueError(f"boundary: expected one of {BOUNDARIES}, got {boundary!r}")
         if backend not in BACKENDS:
@@ -207,6 +223,8 @@ class MicroModel:
         self.sortie_duration = finite_number(sortie_duration, "sortie_duration", positive=True)
         self.steps = int(round(self.sortie_duration / self.dt))
         self.p_resume = resume_probability(self.k_fly, self.dt)
+        self.failure_rate = finite_number(failure_rate, "failure_rate", nonneg=True)
+        self.p_fail = failure_probability(self.failure_rate, self.dt)
         self.wind = finite_vector2((0.0, 0.0) if wind is None else wind, "wind")
         self.boundary = boundary
         self.backend = backend
@@ -216,9 +234,11 @@ class MicroModel:
 
     @classmethod
     def from_scenario(cls, scenario, **kw) -> "MicroModel":
-        """A model with the scenario's layout, k_fly, t_s, dt and wind (overridable)."""
+        """A model with the scenario's layout, k_fly, t_s, dt, wind and failure rate (overridable)."""
         args = dict(k_fly=scenario.swarm.k_fly, sortie_duration=scenario.swarm.sortie_duration,
                     dt=scenario.swarm.dt, wind=scenario.wind or (0.0, 0.0))
+        if getattr(scenario.swarm, "failure_rate", 0.0):
+            args["failure_rate"] = scenario.swarm.failure_rate
         args.update(kw)
         return cls(scenario.layout, **args)
 
@@ -244,15 +264,16 @@ class MicroModel:
         n_steps = self.steps if steps is None else int(steps)
         if self.blocks is None:
             rng = make_rng(seed, sortie_index, run_index, shard_index)
-            visits, x, y, state, x0, y0 = self._fly(params, n, rng, n_steps, return_positions)
+            visits, x, y, state, x0, y0, recorded = self._fly(params, n, rng, n_steps, return_positions)
         else:
-            visits, x, y, state, x0, y0 = self._fly_blocks(params, n, seed, sortie_index, run_index, shard_index,
-                                                           n_steps, return_positions, threads)
+            visits, x, y, state, x0, y0, recorded = self._fly_blocks(params, n, seed, sortie_index, run_index,
+                                                                     shard_index, n_steps, return_positions, threads)
         res = SortieResult(
             visits=visits, n_robots=n,
             n_flying=int(np.count_nonzero(state == FLYING)),
             n_hovering=int(np.count_nonzero(state == HOVERING)),
             n_lost=int(np.count_nonzero(state == LOST)),
+            n_failed=int(np.count_nonzero(state == FAILED)), recorded_visits=recorded,
             steps=n_steps, t_simulated=n_steps * self.dt, backend=self.backend,
             sortie_index=int(sortie_index), run_index=int(run_index),
             shard_index=int(shard_index), shard_count=int(shard_count))
@@ -287,14 +308,19 @@ class MicroModel:
         visits = outs[0][0].copy()
         for o in outs[1:]:
             visits += o[0]
+        recorded = visits
+        if self.p_fail > 0:
+            recorded = outs[0][6].copy()
+            for o in outs[1:]:
+                recorded += o[6]
         cat = lambda k: np.concatenate([o[k] for o in outs])  # noqa: E731
         x0 = cat(4) if return_positions else None
         y0 = cat(5) if return_positions else None
-        return visits, cat(1), cat(2), cat(3), x0, y0
+        return visits, cat(1), cat(2), cat(3), x0, y0, recorded
 
     def _fly(self, params, n, rng, n_steps, return_positions):
         """``n`` robots from the hive for ``n_steps`` steps drawing from ``rng``: returns
-        (visits, x, y, state, x0, y0)."""
+        (visits, x, y, state, x0, y0, recorded_visits)."""
         lay = self.layout
         table = hover_probability_per_cell(lay, params.hover_rate_per_row, self.dt)
         switch_x = lay.switch_x(params.switch_row)
@@ -314,10 +340,16 @@ class MicroModel:
         # the flying list (robot id, x, y), initially every robot in index order; the
         # hovering list starts empty. Robots are stored in list order (contiguous).
         fid = np.flatnonzero(state == FLYING).astype(np.int64)
+        p_fail = self.p_fail
+        events = None
 
         if self.backend == "numpy":
+            log = [] if p_fail > 0 else None
             fid, fx, fy, hid, hx, hy = self._run_numpy(rng, x, y, state, fid, visits, n_steps, sigma,
-                                                       params, switch_x, table, absorbing)
+                                                       params, switch_x, table, absorbing, log)
+            if log is not None:
+                events = (np.concatenate([e[0] for e in log] or [np.zeros(0, np.int64)]),
+                          np.concatenate([e[1] for e in log] or [np.zeros(0, np.int64)]))
         else:
             buf = lambda dt_: np.zeros(n, dtype=dt_)  # noqa: E731
             f_id, f_x, f_y = buf(np.int64), buf(np.float64), buf(np.float64)
@@ -327,29 +359,46 @@ class MicroModel:
             f_y[:fid.size] = y[fid]
             counts = np.array([fid.size, 0], dtype=np.int64)
             st = _kernels.pcg64_state_to_array(rng.bit_generator)
-            _kernels.sortie_kernel(
-                st, f_id, f_x, f_y, h_id, h_x, h_y, counts,
-                buf(np.int64), buf(np.float64), buf(np.float64), buf(np.int64),
-                x, y, state, visits,
-                n_steps, self.dt, sigma, float(params.speed), float(params.beacon_x),
-                float(params.beacon_y), float(switch_x), self.wind[0], self.wind[1],
-                float(lay.origin[0]), float(lay.origin[1]), float(lay.cell_size), int(lay.nx),
-                int(lay.ny), table, self.p_resume, absorbing, _fast_hypot())
+            cap = max(4 * n, 1024) if p_fail > 0 else 0
+            ev_id, ev_cell = np.zeros(cap, np.int64), np.zeros(cap, np.int64)
+            ev_n = np.zeros(1, np.int64)
+            scratch = (buf(np.int64), buf(np.float64), buf(np.float64), buf(np.int64))
+            left = n_steps
+            while True:
+                left -= _kernels.sortie_kernel(
+                    st, f_id, f_x, f_y, h_id, h_x, h_y, counts, *scratch,
+                    x, y, state, visits,
+                    left, self.dt, sigma, float(params.speed), float(params.beacon_x),
+                    float(params.beacon_y), float(switch_x), self.wind[0], self.wind[1],
+                    float(lay.origin[0]), float(lay.origin[1]), float(lay.cell_size), int(lay.nx),
+                    int(lay.ny), table, self.p_resume, absorbing, _fast_hypot(), p_fail, ev_id, ev_cell, ev_n)
+                if left <= 0:
+                    break
+                # the visit log is full: grow it and continue from where the kernel stopped
+                ev_id = np.concatenate([ev_id, np.zeros(ev_id.size, np.int64)])
+                ev_cell = np.concatenate([ev_cell, np.zeros(ev_cell.size, np.int64)])
             _kernels.pcg64_state_from_array(rng.bit_generator, st)
+            if p_fail > 0:
+                events = (ev_id[:ev_n[0]], ev_cell[:ev_n[0]])
             nf, nh = int(counts[0]), int(counts[1])
             fid, fx, fy = f_id[:nf], f_x[:nf], f_y[:nf]
             hid, hx, hy = h_id[:nh], h_x[:nh], h_y[:nh]
         x[fid], y[fid], state[fid] = fx, fy, FLYING
         x[hid], y[hid], state[hid] = hx, hy, HOVERING
-        return visits, x, y, state, x0, y0
+        recorded = visits
+        if events is not None:       # the visits of robots that did not fail
+            ok = state[events[0]] != FAILED
+            recorded = np.bincount(events[1][ok], minlength=lay.num_cells).astype(np.float64)
+        return visits, x, y, state, x0, y0, recorded
 
     def _run_numpy(self, rng, x, y, state, fid, visits, n_steps, sigma, params, switch_x, table,
-                   absorbing):
+                   absorbing, log=None):
         """The time loop, vectorised over robots (the reference implementation).
 
         Works on the flying list ``(fid, fx, fy)`` and the hovering list ``(hid, hx, hy)``
         (robot ids and positions in list order) and returns them; lost robots get their
-        final position and the state LOST written into ``x, y, state`` when lost.
+        final position and the state LOST written into ``x, y, state`` when lost (FAILED
+        when failed). With failures, ``log`` collects each step's visits as (robot ids, cells).
         """
         lay = self.layout
         dt = self.dt
@@ -361,7 +410,22 @@ class MicroModel:
         hid = np.zeros(0, dtype=np.int64)
         hx = np.zeros(0)
         hy = np.zeros(0)
+        p_fail = self.p_fail
         for _ in range(n_steps):
+            if p_fail > 0:
+                # (0) failure test: flying list, then hovering list
+                dead_f = rng.random(fid.size) < p_fail
+                dead_h = rng.random(hid.size) < p_fail
+                if dead_f.any():
+                    d = fid[dead_f]
+                    x[d], y[d], state[d] = fx[dead_f], fy[dead_f], FAILED
+                    keep = ~dead_f
+                    fid, fx, fy = fid[keep], fx[keep], fy[keep]
+                if dead_h.any():
+                    d = hid[dead_h]
+                    x[d], y[d], state[d] = hx[dead_h], hy[dead_h], FAILED
+                    keep = ~dead_h
+                    hid, hx, hy = hid[keep], hx[keep], hy[keep]
             # (1) move the flying robots, eq. (2), in flying-list order
             z = rng.standard_normal((fid.size, 2))
             vx, vy = velocity_field(fx, fy, speed=speed, beacon_xy=beacon, switch_x=switch_x, wind=wind)
@@ -378,6 +442,8 @@ class MicroModel:
             # (2) hover test, (3) resume test; one visit per start; rebuild the lists
             started, resumed = controller_step(rng, c, hid.size, table, p_resume)
             record_visits(visits, c[started])
+            if log is not None:
+                log.append((fid[started], c[started]))
             (fid, fx, fy), (hid, hx, hy) = rebuild_lists((fid, fx, fy), (hid, hx, hy), started, resumed)
         return fid, fx, fy, hid, hx, hy
 

@@ -143,7 +143,8 @@ class Planner:
 
     def model(self, drift=None):
         """The macro model the hive plans with (cached per drift, the last
-        :data:`MODEL_CACHE_SIZE` drifts)."""
+        :data:`MODEL_CACHE_SIZE` drifts), with the scenario's robot failure rate (its loss
+        term: the plan maximises the visits made; gradients stay exact)."""
         from ..macro import MacroModel
 
         key = (0.0, 0.0) if drift is None else (float(drift[0]), float(drift[1]))
@@ -155,7 +156,8 @@ class Planner:
             sw = self.scenario.swarm
             self._models[key] = MacroModel(self.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration,
                                            dt=sw.dt, scheme=self.scheme, integrator=self.integrator,
-                                           drift=key, backend=self.backend)
+                                           drift=key, backend=self.backend,
+                                           failure_rate=getattr(sw, "failure_rate", 0.0))
         return self._models[key]
 
     def predict(self, params, drift=None) -> np.ndarray:

@@ -9,7 +9,8 @@ The rules (Section II-C, Section III-A)
 A robot is in one of four states: :data:`FLYING`, :data:`HOVERING` (stationary at a
 flower, pollinating), :data:`LOST` (left the domain under an absorbing boundary; it
 takes no further part in the sortie) or :data:`FAILED` (robot failures, issue 12: it
-failed, stopped and never returns; its visits are never uploaded).
+failed, stopped and never returns; its visits are never uploaded); with a battery also
+:data:`RETURNING` (flying home on low energy) and :data:`LANDED`.
 
 * **Start hovering.** A robot flying over plant row ``j`` starts hovering with
   probability ``k_hov,j * dt`` per time step. Row membership is cell based: the robot
@@ -52,6 +53,8 @@ FLYING = 0
 HOVERING = 1
 LOST = 2
 FAILED = 3
+RETURNING = 4   #: energy-limited return (issue 12): flying straight home, no visits
+LANDED = 5      #: back at the hive before the end of the sortie
 
 STATE_DTYPE = np.int8
 

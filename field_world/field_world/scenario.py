@@ -32,6 +32,11 @@ Schema (keys marked * are optional)::
       dt: time step of both models
       start*: hive_uniform                   # robots start uniformly inside the hive
       failure_rate*: 1/s                     # robot failures (default 0): fail, stop, never upload
+      battery*:                              # energy-limited return (default: unlimited)
+        capacity: {mean: s, sd*: s, min*: s} # flight-time budget per robot, max(min, N(mean, sd))
+        drain: {flying: 1/s, hovering: 1/s}  # energy (flight seconds) used per s in each state
+        return_speed: ft/s                   # straight flight home when the energy left is
+        margin*: s                           #   drain.flying * distance / return_speed + margin
     objective:
       metric: f1 | f2 | f3                   # eqs. (17), (18)
       sorties: beta
@@ -180,6 +185,26 @@ STRATEGIES = ("open", "closed")
 
 
 @dataclass(frozen=True)
+class BatterySpec:
+    """``swarm.battery`` (issue 12): energy-limited asynchronous return.
+
+    Energy is counted in seconds of flight. Robot ``i`` starts with the capacity
+    ``max(capacity_min, capacity_mean + capacity_sd Z_i)`` (``Z_i`` standard normal) and
+    drains ``drain_flying`` per s while flying, ``drain_hovering`` per s while hovering.
+    When its remaining energy is at most what the straight flight home needs,
+    ``drain_flying * distance / return_speed + margin``, it flies straight to the hive
+    centre at ``return_speed`` (ft/s; no visits on the way) and lands."""
+
+    capacity_mean: float
+    capacity_sd: float
+    capacity_min: float
+    drain_flying: float
+    drain_hovering: float
+    return_speed: float
+    margin: float
+
+
+@dataclass(frozen=True)
 class SwarmSpec:
     """Swarm settings of a scenario (Section V)."""
 
@@ -191,6 +216,8 @@ class SwarmSpec:
     failure_rate: float = 0.0
     """``swarm.failure_rate`` (1/s, default 0): each robot fails at this rate in any state, stops
     and never returns; its visits happened but are never uploaded (issue 12)."""
+    battery: BatterySpec | None = None
+    """``swarm.battery`` (default none: unlimited energy)."""
 
     @property
     def steps_per_sortie(self) -> int:
@@ -278,6 +305,27 @@ def _number(value, path, *, positive=False, nonneg=False, integer=False):
     if nonneg and x < 0:
         raise ScenarioError(f"{path}: must be >= 0, got {value!r}")
     return int(x) if integer else x
+
+
+def _battery(raw):
+    path = "swarm.battery"
+    b = _require_mapping(raw, path)
+    _check_keys(b, path, ("capacity", "drain", "return_speed"), ("margin",))
+    cap = _require_mapping(b["capacity"], f"{path}.capacity")
+    _check_keys(cap, f"{path}.capacity", ("mean",), ("sd", "min"))
+    dr = _require_mapping(b["drain"], f"{path}.drain")
+    _check_keys(dr, f"{path}.drain", ("flying", "hovering"))
+    spec = BatterySpec(
+        capacity_mean=_number(cap["mean"], f"{path}.capacity.mean", positive=True),
+        capacity_sd=_number(cap.get("sd", 0.0), f"{path}.capacity.sd", nonneg=True),
+        capacity_min=_number(cap.get("min", 0.0), f"{path}.capacity.min", nonneg=True),
+        drain_flying=_number(dr["flying"], f"{path}.drain.flying", positive=True),
+        drain_hovering=_number(dr["hovering"], f"{path}.drain.hovering", nonneg=True),
+        return_speed=_number(b["return_speed"], f"{path}.return_speed", positive=True),
+        margin=_number(b.get("margin", 0.0), f"{path}.margin", nonneg=True))
+    if spec.capacity_min > spec.capacity_mean:
+        raise ScenarioError(f"{path}.capacity.min: {spec.capacity_min} exceeds the mean {spec.capacity_mean}")
+    return spec
 
 
 def _pair(value, path, **kw):
@@ -474,7 +522,7 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
     layout = _layout_from_field(raw["field"], obj["targets"])
 
     sw = _require_mapping(raw["swarm"], "swarm")
-    _check_keys(sw, "swarm", ("robots", "k_fly", "sortie_duration", "dt"), ("start", "failure_rate"))
+    _check_keys(sw, "swarm", ("robots", "k_fly", "sortie_duration", "dt"), ("start", "failure_rate", "battery"))
     robots = _number(sw["robots"], "swarm.robots", integer=True, positive=True)
     if robots > MAX_ROBOTS:
         raise ScenarioError(f"swarm.robots: {robots}; at most {MAX_ROBOTS} robots are supported")
@@ -485,6 +533,7 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
         dt=_number(sw["dt"], "swarm.dt", positive=True),
         start=sw.get("start", "hive_uniform"),
         failure_rate=_number(sw.get("failure_rate", 0.0), "swarm.failure_rate", nonneg=True),
+        battery=_battery(sw["battery"]) if "battery" in sw else None,
     )
     if swarm.start != "hive_uniform":
         raise ScenarioError(f"swarm.start: only 'hive_uniform' is supported, got {swarm.start!r}")

@@ -310,6 +310,8 @@ class SortieAdjoint:
         if getattr(model, "integrator", "euler") != "euler":
             raise ValueError("SortieAdjoint: the adjoint is of the explicit-Euler recursion "
                              "(model.integrator must be 'euler')")
+        if getattr(model, "battery", None) is not None:
+            raise ValueError("SortieAdjoint: no adjoint of the battery approximation (model.battery must be None)")
         self.model = model
         self.layout = model.layout
         self.n_robots = int(n_robots)

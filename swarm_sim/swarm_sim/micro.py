@@ -34,6 +34,20 @@ robot stops where it is (state ``FAILED``) and never returns. Its visits happene
 counts only the visits of robots that did not fail (robots lost under an absorbing
 boundary keep theirs, as before).
 
+Energy-limited asynchronous return (issue 12, ``battery``: a
+:class:`field_world.scenario.BatterySpec`; default None = unlimited energy). Robot ``i``
+gets the capacity ``max(min, mean + sd Z_i)`` (flight seconds; ``Z_i`` drawn by
+``rng.standard_normal(n)`` right after the start positions, only with a battery). Each
+step, after the failure test: robots whose remaining energy is at most
+``drain_flying * |q - q_hive| / return_speed + margin`` (``q_hive`` the hive centre) leave
+the flying/hovering lists and fly straight home (state ``RETURNING``, no visits), landing
+(state ``LANDED``) after ``|q - q_hive| / return_speed`` s; then every flying robot is
+charged ``drain_flying dt`` and every hovering one ``drain_hovering dt``, and the step goes
+on as above. The sortie ends when no robot is flying, hovering or returning, or at ``t_s``
+(``SortieResult.steps`` counts the steps run). Robots still out at ``t_s`` upload as before.
+The battery runs on the numpy backend only (``backend="auto"`` picks it; ``"numba"`` is
+refused).
+
 Boundary: ``"unbounded"`` (the paper: the environment is unbounded; a robot outside
 the domain cannot visit flowers but keeps flying and may diffuse back) or
 ``"absorbing"`` (a robot that ends a move outside the domain is lost for the rest of
@@ -75,7 +89,7 @@ import numpy as np
 
 from bee_agent.checks import finite_number, finite_vector2
 from bee_agent.shares import shard_share
-from bee_agent.controller import (FAILED, FLYING, HOVERING, LOST, STATE_DTYPE, controller_step,
+from bee_agent.controller import (FAILED, FLYING, HOVERING, LANDED, LOST, RETURNING, STATE_DTYPE, controller_step,
                                   failure_probability, hover_probability_per_cell, rebuild_lists,
                                   record_visits, resume_probability)
 from bee_agent.velocity import velocity_field
@@ -135,7 +149,8 @@ def block_seed_sequence(seed, sortie_index=1, run_index=0, shard_index=0, block_
 class SortieResult:
     """Outcome of one simulated sortie (one shard).
 
-    ``visits`` (M,) float64 integer counts per cell (visits made); ``recorded_visits`` (M,)
+    ``visits`` (M,) float64 integer counts per cell (visits made); ``n_landed`` robots back
+    at the hive before ``t_s`` (battery); ``recorded_visits`` (M,)
     the visits of robots that did not fail (what the shard uploads; the same array as
     ``visits`` without failures); ``n_robots`` robots flown;
     ``n_flying``/``n_hovering``/``n_lost``/``n_failed`` their states at the end; ``steps`` and
@@ -162,6 +177,7 @@ class SortieResult:
     state: np.ndarray | None = field(default=None, repr=False)
     recorded_visits: np.ndarray | None = field(default=None, repr=False)
     n_failed: int = 0
+    n_landed: int = 0
 
     @property
     def total_visits(self) -> float:
@@ -203,16 +219,20 @@ class MicroModel:
         unblocked) but not on the thread count.
     failure_rate : float
         Robot failures, 1/s (default 0; see the module docstring).
+    battery : BatterySpec or None
+        Energy-limited return (default None; see the module docstring; numpy backend).
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, wind=(0.0, 0.0),
-                 boundary="unbounded", backend="auto", blocks=None, failure_rate=0.0):
+                 boundary="unbounded", backend="auto", blocks=None, failure_rate=0.0, battery=None):
         if boundary not in BOUNDARIES:
             raise ValueError(f"boundary: expected one of {BOUNDARIES}, got {boundary!r}")
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        if battery is not None and backend == "numba":
+            raise ValueError("backend 'numba': the battery (energy-limited return) runs on the numpy backend only")
         if backend == "auto":
-            backend = "numba" if HAVE_NUMBA and _kernels.HAVE_TABLES else "numpy"
+            backend = "numba" if HAVE_NUMBA and _kernels.HAVE_TABLES and battery is None else "numpy"
         if backend == "numba" and not HAVE_NUMBA:
             raise ValueError(f"backend {backend!r}: numba is not importable")
         if backend == "numba" and not _kernels.HAVE_TABLES:
@@ -225,6 +245,7 @@ class MicroModel:
         self.p_resume = resume_probability(self.k_fly, self.dt)
         self.failure_rate = finite_number(failure_rate, "failure_rate", nonneg=True)
         self.p_fail = failure_probability(self.failure_rate, self.dt)
+        self.battery = battery
         self.wind = finite_vector2((0.0, 0.0) if wind is None else wind, "wind")
         self.boundary = boundary
         self.backend = backend
@@ -239,6 +260,8 @@ class MicroModel:
                     dt=scenario.swarm.dt, wind=scenario.wind or (0.0, 0.0))
         if getattr(scenario.swarm, "failure_rate", 0.0):
             args["failure_rate"] = scenario.swarm.failure_rate
+        if getattr(scenario.swarm, "battery", None) is not None:
+            args["battery"] = scenario.swarm.battery
         args.update(kw)
         return cls(scenario.layout, **args)
 
@@ -274,7 +297,8 @@ class MicroModel:
             n_hovering=int(np.count_nonzero(state == HOVERING)),
             n_lost=int(np.count_nonzero(state == LOST)),
             n_failed=int(np.count_nonzero(state == FAILED)), recorded_visits=recorded,
-            steps=n_steps, t_simulated=n_steps * self.dt, backend=self.backend,
+            n_landed=int(np.count_nonzero(state == LANDED)),
+            steps=self._steps_run if self.battery is not None and self.blocks is None else n_steps, t_simulated=n_steps * self.dt, backend=self.backend,
             sortie_index=int(sortie_index), run_index=int(run_index),
             shard_index=int(shard_index), shard_count=int(shard_count))
         if return_positions:
@@ -343,7 +367,14 @@ class MicroModel:
         p_fail = self.p_fail
         events = None
 
-        if self.backend == "numpy":
+        if self.battery is not None:
+            log = [] if p_fail > 0 else None
+            fid, fx, fy, hid, hx, hy = self._run_numpy_battery(rng, x, y, state, fid, visits, n_steps, sigma,
+                                                               params, switch_x, table, absorbing, log)
+            if log is not None:
+                events = (np.concatenate([e[0] for e in log] or [np.zeros(0, np.int64)]),
+                          np.concatenate([e[1] for e in log] or [np.zeros(0, np.int64)]))
+        elif self.backend == "numpy":
             log = [] if p_fail > 0 else None
             fid, fx, fy, hid, hx, hy = self._run_numpy(rng, x, y, state, fid, visits, n_steps, sigma,
                                                        params, switch_x, table, absorbing, log)
@@ -445,6 +476,87 @@ class MicroModel:
             if log is not None:
                 log.append((fid[started], c[started]))
             (fid, fx, fy), (hid, hx, hy) = rebuild_lists((fid, fx, fy), (hid, hx, hy), started, resumed)
+        return fid, fx, fy, hid, hx, hy
+
+    def _run_numpy_battery(self, rng, x, y, state, fid, visits, n_steps, sigma, params, switch_x, table,
+                           absorbing, log):
+        """:meth:`_run_numpy` with the battery (module docstring); sets ``self._steps_run``."""
+        bat = self.battery
+        lay = self.layout
+        dt = self.dt
+        n = x.size
+        cap = np.full(n, bat.capacity_mean)
+        if bat.capacity_sd > 0:
+            cap = bat.capacity_mean + bat.capacity_sd * rng.standard_normal(n)
+        energy = np.maximum(cap, bat.capacity_min)
+        h = lay.hive
+        hcx, hcy = 0.5 * (h.x_min + h.x_max), 0.5 * (h.y_min + h.y_max)
+        speed, beacon, wind, p_resume, p_fail = params.speed, params.beacon_xy, self.wind, self.p_resume, self.p_fail
+        fx, fy = x[fid], y[fid]
+        hid = np.zeros(0, dtype=np.int64)
+        hx = np.zeros(0)
+        hy = np.zeros(0)
+        rid = np.zeros(0, dtype=np.int64)     # returning: robot ids and flight time left
+        rt = np.zeros(0)
+        steps_run = 0
+        for _ in range(n_steps):
+            if fid.size == 0 and hid.size == 0 and rid.size == 0:
+                break                       # every robot landed, failed or was lost
+            steps_run += 1
+            if p_fail > 0:
+                dead_f = rng.random(fid.size) < p_fail
+                dead_h = rng.random(hid.size) < p_fail
+                dead_r = rng.random(rid.size) < p_fail
+                for ids, px, py, dead in ((fid, fx, fy, dead_f), (hid, hx, hy, dead_h)):
+                    d = ids[dead]
+                    x[d], y[d], state[d] = px[dead], py[dead], FAILED
+                state[rid[dead_r]] = FAILED
+                fid, fx, fy = fid[~dead_f], fx[~dead_f], fy[~dead_f]
+                hid, hx, hy = hid[~dead_h], hx[~dead_h], hy[~dead_h]
+                rid, rt = rid[~dead_r], rt[~dead_r]
+            # returning robots fly home; those arriving land
+            rt = rt - dt
+            home = rt <= 0
+            state[rid[home]] = LANDED
+            x[rid[home]], y[rid[home]] = hcx, hcy
+            rid, rt = rid[~home], rt[~home]
+            # low energy: fly straight home (leaves the flying / hovering lists)
+            new_r, new_t = [rid], [rt]
+            keep = []
+            for ids, px, py in ((fid, fx, fy), (hid, hx, hy)):
+                dist = np.hypot(px - hcx, py - hcy)
+                go = energy[ids] <= bat.drain_flying * dist / bat.return_speed + bat.margin
+                state[ids[go]] = RETURNING
+                x[ids[go]], y[ids[go]] = px[go], py[go]
+                new_r.append(ids[go])
+                new_t.append(dist[go] / bat.return_speed)
+                keep.append(~go)
+            fid, fx, fy = fid[keep[0]], fx[keep[0]], fy[keep[0]]
+            hid, hx, hy = hid[keep[1]], hx[keep[1]], hy[keep[1]]
+            rid, rt = np.concatenate(new_r), np.concatenate(new_t)
+            energy[fid] -= bat.drain_flying * dt
+            energy[hid] -= bat.drain_hovering * dt
+            energy[rid] -= bat.drain_flying * dt
+            # the step of :meth:`_run_numpy`
+            z = rng.standard_normal((fid.size, 2))
+            vx, vy = velocity_field(fx, fy, speed=speed, beacon_xy=beacon, switch_x=switch_x, wind=wind)
+            fx = fx + (vx * dt + sigma * z[:, 0])
+            fy = fy + (vy * dt + sigma * z[:, 1])
+            c = lay.cell_index(fx, fy)
+            if absorbing:
+                out = c < 0
+                if out.any():
+                    lost = fid[out]
+                    x[lost], y[lost], state[lost] = fx[out], fy[out], LOST
+                    keep_ = ~out
+                    fid, fx, fy, c = fid[keep_], fx[keep_], fy[keep_], c[keep_]
+            started, resumed = controller_step(rng, c, hid.size, table, p_resume)
+            record_visits(visits, c[started])
+            if log is not None:
+                log.append((fid[started], c[started]))
+            (fid, fx, fy), (hid, hx, hy) = rebuild_lists((fid, fx, fy), (hid, hx, hy), started, resumed)
+        state[rid] = RETURNING
+        self._steps_run = steps_run
         return fid, fx, fy, hid, hx, hy
 
     # -----------------------------------------------------------------------------------

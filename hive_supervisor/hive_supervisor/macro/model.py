@@ -112,11 +112,29 @@ class MacroModel:
     to rounding for every scheme and integrator. :meth:`simulate` therefore runs the
     model twice when lambda > 0 (with and without the loss); :meth:`sortie_visits` (what
     the optimiser plans with: flowers pollinated) runs once.
+
+    battery : BatterySpec or None
+        Energy-limited asynchronous return (issue 12; :class:`field_world.scenario.BatterySpec`;
+        default None). **An approximation** (measured against the micro model in the README
+        and tests/test_battery.py): the return is treated as a state-independent hazard.
+        A first run without the battery gives the flying and hovering totals ``F_n, H_n``
+        and the mean distance ``d_n`` of the robots out from the hive centre; a robot of
+        capacity ``E`` is taken to drain at the mean mix ``(d_f F + d_h H) / (F + H)`` (so
+        its energy used by ``t_n`` is ``C_n``, the same for all robots) and to head home
+        at the first ``t_n`` with ``E - C_n <= d_f d_n / u + margin``, i.e. when ``E <=
+        G_n = max_{m<=n} (C_m + d_f d_m / u + margin)``. The share still out is ``S_n =
+        P(max(E_min, mean + sd Z) > G_n)``, the same in every cell, so -- like the failure
+        factor -- it scales the populations: ``V = dt k_hov sum_n S_n e^{-lambda t_n} fly_n``
+        (``fly_n`` without battery and failures). For a deterministic return time (sd = 0,
+        equal drains) this is exact. Recorded visits: a visit at ``t_n`` is uploaded if its
+        robot does not fail before its sortie ends (``min(tau, t_s)``, the flight home
+        neglected): weight ``sum_{m>=n} (S_m - S_{m+1}) e^{-lambda t_{m+1}} + S_N e^{-lambda t_s}``.
+        Runs by sparse products (numpy), two passes; no adjoint (the planner does not use it).
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, scheme="paper", integrator="euler",
                  drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None, boundary=None,
-                 accurate_options=None, failure_rate=0.0):
+                 accurate_options=None, failure_rate=0.0, battery=None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
         if integrator not in INTEGRATORS:
@@ -134,6 +152,7 @@ class MacroModel:
         self.failure_rate = finite_number(failure_rate, "failure_rate", nonneg=True)
         if self.failure_rate > 0 and not self.k_fly > 0:
             raise ValueError("failure_rate > 0 needs k_fly > 0")
+        self.battery = battery
         if backend == "auto":
             backend = "numba" if numba_available() else "numpy"
         elif backend == "numba" and not numba_available():
@@ -172,6 +191,8 @@ class MacroModel:
         args = dict(k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt)
         if getattr(sw, "failure_rate", 0.0):
             args["failure_rate"] = sw.failure_rate
+        if getattr(sw, "battery", None) is not None:
+            args["battery"] = sw.battery
         args.update(kwargs)
         return cls(scenario.layout, **args)
 
@@ -264,6 +285,8 @@ class MacroModel:
     def simulate(self, params, n_robots, *, t=None) -> MacroResult:
         """Run one sortie (or ``t`` seconds) from the hive; the state on the layout's cells
         (``recorded_visits``: see :class:`MacroResult` and the class docstring)."""
+        if self.battery is not None:
+            return self._simulate_battery(params, n_robots, t)
         fly, hov, vis, lost, steps = self._run(params, n_robots, t)
         fly_field = self.aggregate(fly)
         failed = 0.0
@@ -283,9 +306,71 @@ class MacroModel:
         return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=visits,
                            lost=lost, steps=steps, recorded_visits=recorded, failed=failed)
 
+    def _simulate_battery(self, params, n_robots, t=None):
+        """:meth:`simulate` with the battery approximation (class docstring)."""
+        from scipy.special import ndtr
+
+        bat = self.battery
+        st = self.stencil(params)
+        fly0 = self.initial_fly(n_robots)
+        m = self.num_internal
+        nsub = self.substeps(params)
+        n_steps = self._euler_steps(t) * nsub
+        dt = self.dt / nsub
+        P = euler_step_matrix(self.grid, st, self.k_fly, dt)
+        g = self.grid
+        xc = 0.5 * (g.edge_x[0] + g.edge_x[1])
+        yc = 0.5 * (g.edge_y[2] + g.edge_y[3])
+        h = self.layout.hive
+        dist = np.hypot(xc - 0.5 * (h.x_min + h.x_max), yc - 0.5 * (h.y_min + h.y_max))
+        # pass 1: totals and mean distance of the robots out, without battery and failures
+        s = np.concatenate([fly0, np.zeros(m)])
+        F, H, D = np.empty(n_steps + 1), np.empty(n_steps + 1), np.empty(n_steps + 1)
+        for n in range(n_steps + 1):
+            F[n], H[n] = s[:m].sum(), s[m:].sum()
+            D[n] = dist @ (s[:m] + s[m:])
+            if n < n_steps:
+                s = P @ s
+        out = np.maximum(F + H, 1e-300)
+        mix = (bat.drain_flying * F + bat.drain_hovering * H) / out
+        C = np.concatenate([[0.0], np.cumsum(mix[:-1] * dt)])
+        G = np.maximum.accumulate(C + bat.drain_flying * (D / out) / bat.return_speed + bat.margin)
+        if bat.capacity_sd > 0:
+            S = 1.0 - ndtr((G - bat.capacity_mean) / bat.capacity_sd)
+        else:
+            S = (bat.capacity_mean > G).astype(float)
+        S = np.where(G < bat.capacity_min, 1.0, S)
+        lam = self.failure_rate
+        tn = dt * np.arange(n_steps + 1)
+        w = S * np.exp(-lam * tn)
+        # recorded: the robot out at t_n uploads at min(tau, t_s) if it has not failed by then
+        rho = np.empty(n_steps + 1)
+        rho[n_steps] = S[n_steps] * math.exp(-lam * tn[n_steps])
+        for n in range(n_steps - 1, -1, -1):
+            rho[n] = rho[n + 1] + (S[n] - S[n + 1]) * math.exp(-lam * tn[n + 1])
+        # pass 2: weighted quadratures
+        s = np.concatenate([fly0, np.zeros(m)])
+        acc_w, acc_r = np.zeros(m), np.zeros(m)
+        for n in range(n_steps):
+            acc_w += w[n] * s[:m]
+            acc_r += rho[n] * s[:m]
+            s = P @ s
+        fly, hov = w[n_steps] * s[:m], w[n_steps] * s[m:]
+        lost = float(dt * st.loss @ acc_w)
+        visits = self.aggregate(dt * st.k_hov * acc_w)
+        recorded = self.aggregate(dt * st.k_hov * acc_r) if lam > 0 else visits
+        fly_field = self.aggregate(fly)
+        if not self.grid.uniform:
+            lost += float(fly.sum() - fly_field.sum())
+        failed = float(fly0.sum() * (1.0 - math.exp(-lam * tn[n_steps]))) if lam > 0 else 0.0
+        return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=visits, lost=lost, steps=n_steps,
+                           recorded_visits=recorded, failed=failed)
+
     def sortie_recorded_visits(self, params, n_robots) -> np.ndarray:
         """Expected visits per cell uploaded at the end of one sortie (made by robots that
         did not fail), (M,): ``exp(-lambda t_s)`` times the visits without failures."""
+        if self.battery is not None:
+            return self.simulate(params, n_robots).recorded_visits
         vis0 = self._run(params, n_robots, None, failure_rate=0.0)[2]
         tt = self.sortie_duration if self.integrator == "expm" else self.steps_per_sortie * self.dt
         return math.exp(-self.failure_rate * tt) * self.aggregate(vis0)
@@ -299,6 +384,8 @@ class MacroModel:
     def sortie_visits(self, params, n_robots) -> np.ndarray:
         """Expected visits per cell accrued in one sortie from the initial condition of
         Section IV (``floor(N/M_H + 0.5)`` flying robots per hive cell), (M,)."""
+        if self.battery is None and self.failure_rate > 0:
+            return self.aggregate(self._run(params, n_robots)[2])     # one run: the visits made
         return self.simulate(params, n_robots).visits
 
     def sortie_visits_batch(self, params_list, n_robots) -> np.ndarray:
@@ -310,7 +397,8 @@ class MacroModel:
         B = len(params_list)
         if B == 0:
             return np.zeros((0, self.layout.num_cells))
-        if self.integrator != "euler" or self.backend != "numba" or self.scheme == "accurate":
+        if (self.integrator != "euler" or self.backend != "numba" or self.scheme == "accurate"
+                or self.battery is not None):
             # "accurate": its grid (~6000 cells) makes the 16-set chunks memory bound, slower than singles
             return np.stack([self.sortie_visits(p, n_robots) for p in params_list])
         nsubs = [self.substeps(p) for p in params_list]

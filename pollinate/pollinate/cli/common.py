@@ -16,7 +16,7 @@ DEFAULT_SCHEME = "paper"
 
 def add_scenario_option(parser, required=False, default=None):
     parser.add_argument("--scenario", required=required, default=default, metavar="NAME|PATH",
-                        help="built-in scenario (uniform, nonuniform, wind) or a scenario YAML file"
+                        help="built-in scenario (uniform, nonuniform, wind, failures, battery, ...) or a scenario YAML file"
                              + (f" (default: {default})" if default else ""))
 
 

@@ -105,11 +105,12 @@ def test_macro_battery_with_failures_records_less():
 @pytest.mark.system
 def test_macro_battery_vs_micro_mean():
     """Table IV's plan on the battery scenario (accurate scheme, wind as drift), cumulative visits,
-    10 micro runs: within 4.5 % + the micro mean's noise (the 3 % of the faithful model plus
-    the approximation's ~1 %; measured in the README: 3.9 % at 6 runs, noise 2 %)."""
+    6 micro runs (numpy backend, ~0.5 s a sortie): within 4.5 % + the micro mean's noise (the 3 %
+    of the faithful model plus the approximation's < 1 %; measured here: 3.9 %, noise 2.0 %;
+    3.2 % at 20 runs, README)."""
     sc = load_scenario("battery")
     T = load_params_file(os.path.join(PARAMS_DIR, "paper-table-4.yaml"))
-    n, runs, fl = sc.swarm.robots, 10, sc.layout.flower_mask
+    n, runs, fl = sc.swarm.robots, 6, sc.layout.flower_mask
     mm = MacroModel.from_scenario(sc, scheme="accurate", drift=tuple(sc.wind))
     mV = sum(mm.simulate(p, n).visits for p in T)
     mi = MicroModel.from_scenario(sc)

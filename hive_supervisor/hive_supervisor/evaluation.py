@@ -35,14 +35,15 @@ def visit_summary(layout, per_sortie, accounting) -> dict:
 def evaluate_macro(scenario, params, *, scheme="paper", integrator="euler", accounting="cumulative",
                    robots=None, drift=(0.0, 0.0)) -> dict:
     """Expected visits of each sortie (macro-continuous model, eq. 19) and the metrics (with
-    the scenario's ``swarm.failure_rate``: the visits made, failed robots' included)."""
+    the scenario's ``swarm.failure_rate``: the visits made, failed robots' included; with its
+    ``swarm.battery``: the return approximation of :class:`hive_supervisor.macro.MacroModel`)."""
     from .macro import MacroModel
 
     sw = scenario.swarm
     n = robots or sw.robots
     model = MacroModel(scenario.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt,
                        scheme=scheme, integrator=integrator, drift=drift,
-                       failure_rate=getattr(sw, "failure_rate", 0.0))
+                       failure_rate=getattr(sw, "failure_rate", 0.0), battery=getattr(sw, "battery", None))
     t0 = time.perf_counter()
     per_sortie = model.sortie_visits_batch(list(params), n)
     out = visit_summary(scenario.layout, per_sortie, accounting)

@@ -35,13 +35,14 @@ def micro_runs(scenario, params, *, runs=30, seed=0, robots=None, wind="scenario
     ``(seed, j, r, shard 0)``. The runs are flown on ``threads`` threads (default: the
     number of CPU cores; see :meth:`swarm_sim.micro.MicroModel.run_many`), which does
     not change the result. With the scenario's ``swarm.failure_rate`` > 0 these are the
-    visits made (flowers pollinated), including those of robots that failed.
+    visits made (flowers pollinated), including those of robots that failed; with its
+    ``swarm.battery`` the robots return on low energy (numpy backend).
     """
     sw = scenario.swarm
     n = robots or sw.robots
     model = MicroModel(scenario.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt,
                        wind=_wind(scenario, wind), boundary=boundary, backend=backend,
-                       failure_rate=getattr(sw, "failure_rate", 0.0))
+                       failure_rate=getattr(sw, "failure_rate", 0.0), battery=getattr(sw, "battery", None))
     threads = (os.cpu_count() or 1) if threads is None else int(threads)
     return np.stack([model.run_many(p, n, runs, seed=seed, sortie_index=j, threads=threads)
                      for j, p in enumerate(params, start=1)], axis=1)

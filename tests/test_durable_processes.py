@@ -110,7 +110,7 @@ class Graph:
 
     def hive_cmd(self, **extra):
         params = dict(scenario=self.scenario, shard_count=SHARDS, budget=BUDGET, seed=SEED, out_dir=self.out,
-                      sortie_timeout=30.0, plots=True)
+                      sortie_timeout=30.0, plots=True, shard_loss_timeout=0.0)   # shards are frozen on purpose
         params.update(extra)
         return _cmd("hive_supervisor_node", **params)
 

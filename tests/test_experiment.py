@@ -273,14 +273,26 @@ def test_a_shard_whose_heartbeat_stops_is_lost_within_the_loss_timeout(make_engi
     assert e.clock.now - 1000.0 < 120.0                  # long before the sortie's deadline
 
 
-def test_a_shard_that_never_beats_is_left_to_the_deadline(make_engine):
-    e = make_engine(timeout=10.0, shard_loss_timeout=1.0)
+def test_a_shard_that_never_beats_is_lost_that_long_after_the_broadcast(make_engine):
+    e = make_engine(timeout=100.0, shard_loss_timeout=2.0)
     e.step()
+    e.clock.now += 1.0
     e.note_heartbeat(0)
     e.offer_upload(upload(e, shard=0))
-    e.clock.now += 5.0                                   # shard 1 never beat: no loss verdict
+    e.clock.now += 0.9                                   # 1.9 s after the broadcast: not yet
     assert not e.step() and e.phase == WAITING and e.lost_shards() == []
-    e.clock.now += 5.1
-    assert e.step() and "timed out after 10 s" in e.message
+    e.clock.now += 0.2
+    assert e.lost_shards() == [1]
+    assert e.step() and "shard(s) 1 of 2 lost" in e.message
     with pytest.raises(ValueError, match="shard_loss_timeout"):
         make_engine(shard_loss_timeout=0.0)
+
+
+def test_without_a_loss_timeout_only_the_deadline_counts(make_engine):
+    e = make_engine(timeout=10.0)
+    e.step()
+    e.note_heartbeat(0)
+    e.clock.now += 9.9
+    assert not e.step() and e.lost_shards() == []
+    e.clock.now += 0.2
+    assert e.step() and "timed out after 10 s" in e.message

@@ -86,9 +86,14 @@ def test_launcher_small_scenario_two_shards(tmp_path, via):
     assert lines[0].startswith("sortie\t") and len(lines) == 3
 
 
-def test_killed_shard_makes_the_hive_fail_in_time(tmp_path):
+@pytest.mark.parametrize("timeout,expected,within", [
+    (4.0, "waiting for upload(s) from shard(s) 1 of 2", 4.0 + 45),          # the sortie's deadline
+    (600.0, "shard(s) 1 of 2 lost: no heartbeat for more than 5 s", 5.0 + 25),  # the heartbeat, long before it
+], ids=["deadline", "heartbeat"])
+def test_killed_shard_makes_the_hive_fail_in_time(tmp_path, timeout, expected, within):
+    """kill -9 of a shard after it uploaded sortie 1: the hive fails naming it, at the sortie's
+    deadline or, sooner, once the shard's heartbeat has stopped for shard_loss_timeout (5 s)."""
     out = tmp_path / "run"
-    timeout = 4.0
     proc = subprocess.Popen(["bash", SCRIPT, "--scenario", SMALL, "--shards", "2", "--out", str(out),
                              "--domain-id", str(allocate_domain_id()), "--budget", "40", "--sorties", "3",
                              "--sortie-timeout", str(timeout)],
@@ -122,8 +127,8 @@ def test_killed_shard_makes_the_hive_fail_in_time(tmp_path):
     text = "".join(lines)
     took = time.monotonic() - killed_at
     assert proc.returncode == 1, text[-3000:]
-    assert "waiting for upload(s) from shard(s) 1 of 2" in text, text[-3000:]
-    assert took < timeout + 45, f"the hive took {took:.1f} s after the kill"
+    assert expected in text, text[-3000:]
+    assert took < within, f"the hive took {took:.1f} s after the kill"
     run = json.loads((out / "ros_run.json").read_text())
     assert run["status"] == "failed" and "shard(s) 1" in run["message"]
     assert "swarm_1" in text and "hive       1" in text

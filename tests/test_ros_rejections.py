@@ -36,6 +36,7 @@ class HiveGraph:
         self.hive = HiveSupervisorNode(context=self.ctx, parameter_overrides=[
             Parameter("scenario", value=SMALL), Parameter("shard_count", value=2), Parameter("budget", value=40),
             Parameter("seed", value=3), Parameter("sortie_timeout", value=120.0),
+            Parameter("shard_loss_timeout", value=0.0),                       # the fake swarm sends no heartbeat
             Parameter("out_dir", value=str(tmp))])
         self.fake = rclpy.create_node("fake_swarm", context=self.ctx)
         self.broadcasts = []

@@ -72,7 +72,7 @@ def hive_graph(tmp_path):
         return HiveSupervisorNode(context=ctx, parameter_overrides=[
             Parameter("scenario", value=SMALL), Parameter("shard_count", value=2), Parameter("budget", value=40),
             Parameter("seed", value=3), Parameter("out_dir", value=str(tmp_path / "out")),
-            Parameter("key_file", value=key_file)])
+            Parameter("key_file", value=key_file), Parameter("shard_loss_timeout", value=0.0)])   # no heartbeats
 
     g = Graph([_field, hive], "fake_swarm")
     g.key = key

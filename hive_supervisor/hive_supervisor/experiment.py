@@ -198,9 +198,10 @@ class Experiment:
         Called once when the experiment ends (done or failed), before the final status
         is published: where the result files are written.
     shard_loss_timeout : float, optional
-        A shard that sent a heartbeat (:meth:`note_heartbeat`) and then none for this many
-        seconds while its upload is still missing fails the sortie at once, named (default
-        None: only the sortie's deadline).
+        A shard whose upload is still missing and that has sent no heartbeat
+        (:meth:`note_heartbeat`) for this many seconds -- counted from its last beat or the
+        sortie's broadcast, whichever is later -- fails the sortie at once, named (default
+        None: only the sortie's deadline; shards that do not beat need None).
     journal : hive_supervisor.journal.Journal, optional
         Where every decision is written before it is acted on; a journal that already
         holds this experiment is resumed (see the module docstring).
@@ -247,6 +248,7 @@ class Experiment:
             raise ValueError(f"shard_loss_timeout: must be > 0 s (or off), got {shard_loss_timeout}")
         self.shard_loss_timeout = None if shard_loss_timeout is None else float(shard_loss_timeout)
         self._last_beat: dict = {}          # shard index -> engine clock of its last heartbeat
+        self._broadcast_clock = None        # engine clock of the open sortie's broadcast
         self._t_broadcast = None
         self._plan_s = 0.0
         self._t0 = clock()
@@ -295,9 +297,9 @@ class Experiment:
 
     def note_heartbeat(self, shard_index: int, now: float | None = None) -> None:
         """Shard ``shard_index`` said it is alive (any thread). With ``shard_loss_timeout``, a
-        shard still missing from the open sortie whose last beat is older than that fails the
-        experiment at once, naming it, instead of at the sortie's deadline; a shard that never
-        beat is left to the deadline."""
+        shard still missing from the open sortie that has been silent for longer than that
+        (no heartbeat since the broadcast, or since its last one) fails the experiment at once,
+        naming it, instead of at the sortie's deadline."""
         k = int(shard_index)
         if 0 <= k < self.shard_count:
             with self.lock:
@@ -310,10 +312,12 @@ class Experiment:
             return self._silent(self.collector.missing_shards(), now)
 
     def _silent(self, shards, now) -> list:
-        """Those of ``shards`` that beat once and not for ``shard_loss_timeout`` s (lock held)."""
-        if self.shard_loss_timeout is None:
+        """Those of ``shards`` silent for more than ``shard_loss_timeout`` s: since their last
+        heartbeat, or since the sortie's broadcast when none came after it (lock held)."""
+        if self.shard_loss_timeout is None or self._broadcast_clock is None:
             return []
-        return [k for k in shards if k in self._last_beat and now - self._last_beat[k] > self.shard_loss_timeout]
+        return [k for k in shards
+                if now - max(self._last_beat.get(k, -math.inf), self._broadcast_clock) > self.shard_loss_timeout]
 
     def note_rejection(self, field_name: str, reason: str) -> None:
         """Record a message refused before it reached :meth:`offer_upload` (a transport's own
@@ -553,7 +557,8 @@ class Experiment:
             if self.collector.sortie_index != j:      # (a resumed open sortie is open already)
                 self.collector.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie)
             self._t_broadcast = time.perf_counter()
-            self._deadline = self.clock() + self.sortie_timeout
+            self._broadcast_clock = self.clock()
+            self._deadline = self._broadcast_clock + self.sortie_timeout
             self.phase = WAITING
             self.lock.notify_all()
         self.transport.send_broadcast(b)

@@ -30,8 +30,9 @@ SPECS = {
     "sortie_duration": ParamSpec("override t_s, duration of a sortie [s] (0: the scenario's)", range=(0.0, 1e6)),
     "sorties": ParamSpec("override beta, number of sorties (0: the scenario's)", range=(0, 100000)),
     "plots": ParamSpec("write trace.png and visits.png into out_dir"),
-    "shard_loss_timeout": ParamSpec("a shard whose heartbeat stops for this long while its upload is missing "
-                                    "fails the sortie at once, named [s] (0: wait for sortie_timeout)",
+    "shard_loss_timeout": ParamSpec("a shard silent this long (no heartbeat since the broadcast or its last "
+                                    "one) while its upload is missing fails the sortie at once, named [s] "
+                                    "(0: wait for sortie_timeout; needed for shards with heartbeat_period 0)",
                                     range=(0.0, 86400.0)),
     "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
 }

@@ -118,7 +118,8 @@ def test_ros2_run_of_every_node_latched_topics_and_parameters(env, tmp_path):
                        "-r", "__node:=swarm_sim_0", "-p", "wind_x:=1", "-p", "shard_count:=2"),
         "hive": start(env, tmp_path / "hive.log", "hive_supervisor", "hive_supervisor_node", "--ros-args",
                       "-p", f"scenario:={SMALL}", "-p", "shard_count:=2", "-p", "budget:=20",
-                      "-p", "sortie_timeout:=600.0"),        # waits for shard 1, which never comes
+                      "-p", "sortie_timeout:=600.0", "-p", "shard_loss_timeout:=0.0"),   # waits for shard 1,
+                                                                                          # which never comes
     }
     try:
         wait_for(lambda: "listening on hive/sortie" in (tmp_path / "swarm.log").read_text(), 60, "the shard's layout")

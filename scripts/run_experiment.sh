@@ -20,8 +20,12 @@
 # (docs/SECURITY.md).
 #
 # --via: `ros2 run <pkg> <exe>` (ros2), the executables in .venv/bin (venv), or ros2 when a
-# ros2 command exists (auto, the default). Each node runs in its own process group; signals go
-# to the whole group. When the hive ends, the others get SIGINT, SIGTERM after a grace period,
+# ros2 command exists (auto, the default). Through ros2 the two lifecycle nodes (field_world
+# and every shard) start with autostart:=false and the script drives them with
+# `ros2 lifecycle set <node> configure`, then `activate` (each call bounded by LIFECYCLE_TIMEOUT
+# seconds, retried while the node is not yet discovered; a node that does not reach active stops
+# the run, exit 1); from .venv/bin they configure and activate themselves. Each node runs in
+# its own process group; signals go to the whole group. When the hive ends, the others get SIGINT, SIGTERM after a grace period,
 # SIGKILL as a last resort; no process is left behind. SIGINT/SIGTERM to this script stop the
 # hive first (it keeps what it has on disk), then the rest, in the same way.
 # Exit status: the hive's (0 done, 1 failed e.g. a shard's upload timed out, 2 configuration
@@ -29,12 +33,14 @@
 # All traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 # Environment: VENV (default <repo>/.venv), GRACE (seconds between the stop signals, default 5),
 # BEE_DOMAIN_RANGE (LO-HI the domain id is picked from, default 1-39), BEE_DOMAIN_LOCK_DIR,
+# LIFECYCLE_TIMEOUT (seconds for each node to reach a lifecycle state via ros2, default 60),
 # LAST_SIGNAL (default KILL; ABRT with PYTHONFAULTHANDLER=1 dumps the stack of a node that hangs).
 set -uo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${VENV:-$REPO/.venv}"
 GRACE="${GRACE:-5}"
+LIFECYCLE_TIMEOUT="${LIFECYCLE_TIMEOUT:-60}"
 
 SCENARIO=wind
 SHARDS=1
@@ -45,7 +51,7 @@ HIVE_EXTRA=()
 KEY_FILE=""
 VIA=auto
 
-usage() { sed -n '2,28p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,37p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { printf 'run_experiment: %s\n' "$*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
 # Option values are checked here, so that nothing but a plain number or word reaches a node's
@@ -182,9 +188,11 @@ if [[ "$VIA" == ros2 ]]; then
     command -v ros2 >/dev/null 2>&1 || die "--via ros2: no ros2 command on PATH"
     run_node() { local pkg="$1" exe="$2"; shift 2; exec ros2 run "$pkg" "$exe" "$@"; }
     HOW="ros2 run"
+    AUTOSTART=false           # the lifecycle transitions are driven below with `ros2 lifecycle set`
 else
     run_node() { local exe="$2"; shift 2; exec "$VENV/bin/$exe" "$@"; }
     HOW="$VENV/bin"
+    AUTOSTART=true
 fi
 
 # ---------------------------------------------------------------- start the nodes
@@ -252,16 +260,54 @@ T0_S=$(date +%s)
 echo "run_experiment: scenario $SCEN_NAME ($SCENARIO), $SHARDS shard(s), seed $SEED, ROS_DOMAIN_ID=$DOMAIN_ID (localhost only; lock $LOCK_DIR/$DOMAIN_ID.lock), nodes via $HOW"
 echo "run_experiment: logs in $LOG"
 
-start field field_world field_world_node --ros-args --params-file "$CFG_FIELD" -p "scenario:=$SCENARIO"
+start field field_world field_world_node --ros-args --params-file "$CFG_FIELD" -p "scenario:=$SCENARIO" \
+    -p "autostart:=$AUTOSTART"
 for ((k = 0; k < SHARDS; k++)); do
     start "swarm_$k" swarm_sim swarm_sim_node --ros-args -r "__node:=swarm_sim_$k" --params-file "$CFG_SWARM" \
         -p "shard_index:=$k" -p "shard_count:=$SHARDS" -p "wind_x:=$WIND_X" -p "wind_y:=$WIND_Y" \
-        -p "key_file:=$KEY_FILE"
+        -p "key_file:=$KEY_FILE" -p "autostart:=$AUTOSTART"
 done
 start hive hive_supervisor hive_supervisor_node --ros-args --params-file "$CFG_HIVE" -p "scenario:=$SCENARIO" \
     -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" -p "key_file:=$KEY_FILE" "${HIVE_EXTRA[@]}"
 PIDLIST=""; for name in "${ORDER[@]}"; do PIDLIST+="$name=${PIDS[$name]} "; done
 echo "run_experiment: started ${PIDLIST% }"
+
+# Through ros2: drive each lifecycle node to active (configure, then activate), all in parallel,
+# each transition retried (`--no-daemon`: no ros2 daemon is left behind) until it succeeds or
+# LIFECYCLE_TIMEOUT s have passed.
+lifecycle_up() {  # lifecycle_up NODE: 0 when NODE reached active
+    local node="$1" transition out end=$(( $(date +%s) + LIFECYCLE_TIMEOUT ))
+    for transition in configure activate; do
+        while :; do
+            out="$(timeout -k 2 "$LIFECYCLE_TIMEOUT" ros2 lifecycle set --no-daemon --spin-time 1 \
+                   "$node" "$transition" 2>&1 </dev/null)"
+            [[ "$out" == *"Transitioning successful"* ]] && break
+            if (( $(date +%s) >= end )); then
+                echo "run_experiment: $node: 'ros2 lifecycle set $node $transition' did not succeed within" \
+                     "${LIFECYCLE_TIMEOUT} s: ${out##*$'\n'}"
+                return 1
+            fi
+            sleep 0.5
+        done
+    done
+    echo "run_experiment: $node: configured and activated (ros2 lifecycle set)"
+}
+if [[ "$AUTOSTART" == false ]]; then
+    LC_PIDS=()
+    set +m                    # the helpers below are plain children, ended with the script
+    lifecycle_up /field_world_node & LC_PIDS+=($!)
+    for ((k = 0; k < SHARDS; k++)); do lifecycle_up "/swarm_sim_$k" & LC_PIDS+=($!); done
+    LC_FAIL=0
+    for pid in "${LC_PIDS[@]}"; do wait "$pid" || LC_FAIL=1; done
+    set -m
+    if [[ $LC_FAIL -ne 0 ]]; then
+        echo "run_experiment: a lifecycle node did not become active; stopping every node"
+        trap - INT TERM
+        signal_groups "${ORDER[@]}"
+        echo "run_experiment: node exit codes:$(for n in "${ORDER[@]}"; do printf ' %s=%s' "$n" "${RCS[$n]:-?}"; done)"
+        exit 1
+    fi
+fi
 
 # Stream the hive's log while it runs.
 tail -n +1 -F --pid="${PIDS[hive]}" "$LOG/hive.log" 2>/dev/null | sed -u 's/^/[hive] /' &

@@ -95,6 +95,41 @@ def wait_for(predicate, timeout, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+_TYPES = {bool: "boolean", int: "integer", float: "double", str: "string"}
+
+
+def _declared():
+    """(node, DEFAULTS, SPECS) of every node as the test below starts it: every parameter it declares."""
+    from field_world import parameters as field
+    from hive_supervisor import node as hive, parameters as hive_params
+    from swarm_sim import node as swarm, parameters as swarm_params
+
+    return (("/field_world_node", field.DEFAULTS, field.SPECS),
+            ("/swarm_sim_0", swarm.DEFAULTS, swarm_params.SPECS),
+            ("/hive_supervisor_node", {**hive.DEFAULTS, **hive.RESUME_DEFAULTS},
+             {**hive_params.SPECS, **hive_params.RESUME_SPECS}))
+
+
+def _expected_block(name, default, spec):
+    """What `ros2 param describe` prints for a parameter declared with ``default`` and ``spec``."""
+    lines = [f"Parameter name: {name}", f"  Type: {_TYPES[type(default)]}", f"  Description: {spec.description}",
+             "  Constraints:"]
+    if spec.read_only:
+        lines.append("    Read only: true")
+    if spec.range is not None and not isinstance(default, (bool, str)):
+        lo, hi = (type(default)(v) for v in spec.range)
+        lines += [f"    Min value: {lo}", f"    Max value: {hi}"] + (["    Step: 1"] if isinstance(default, int) else [])
+    if spec.choices:
+        lines.append("    Additional constraints: one of: " + ", ".join(spec.choices))
+    return "\n".join(lines)
+
+
+def _blocks(text):
+    """`ros2 param describe` output -> {name: its block}."""
+    parts = ["Parameter name:" + p for p in text.split("Parameter name:")[1:]]
+    return {p.split("\n", 1)[0].split(":", 1)[1].strip(): p.rstrip("\n") for p in parts}
+
+
 def test_pkg_executables_lists_every_node(env):
     out = ros2(env, "pkg", "executables").stdout.splitlines()
     for pkg, exe in NODES.items():
@@ -108,7 +143,9 @@ def test_pkg_executables_lists_every_node(env):
 def test_ros2_run_of_every_node_latched_topics_and_parameters(env, tmp_path):
     """field_world, shard 0 of 2 and the hive started with `ros2 run` (the hive then waits for
     shard 1); the latched topics echoed
-    once; every parameter described (typed, with a description); a string refused for a
+    once; every parameter of every node (its DEFAULTS and SPECS) described, with the type,
+description, read-only flag, range and choices declared, in one `ros2 param describe` per node;
+a string refused for a
     float; the wind set within its range; each node stopped by SIGINT to its group (exit 0 for
     field_world and the shard), no process left."""
     procs = {
@@ -129,14 +166,10 @@ def test_ros2_run_of_every_node_latched_topics_and_parameters(env, tmp_path):
                        "--qos-reliability", "reliable", topic, typ, "--no-arr", timeout=60).stdout
             assert out.strip(), topic
         assert "state:" in out
-        for node, pkg in (("/field_world_node", "field_world"), ("/swarm_sim_0", "swarm_sim"),
-                          ("/hive_supervisor_node", "hive_supervisor")):
-            names = [n.strip() for n in ros2(env, "param", "list", node, *NO_DAEMON).stdout.splitlines()
-                     if n.strip() and n.strip() != "use_sim_time" and not n.strip().startswith("qos_overrides")]
-            assert len(names) >= 2, names
-            text = ros2(env, "param", "describe", node, *names, *NO_DAEMON).stdout
-            assert text.count("Parameter name:") == len(names)
-            assert "Description: \n" not in text and "Type: not set" not in text, text
+        for node, defaults, specs in _declared():
+            text = ros2(env, "param", "describe", "--no-daemon", "--timeout", "20", node, *defaults).stdout
+            assert _blocks(text) == {name: _expected_block(name, d, specs[name]) for name, d in defaults.items()}, \
+                (node, text)
         refused = ros2(env, "param", "set", "/swarm_sim_0", "wind_x", "banana", *NO_DAEMON, check=False)
         assert "Setting parameter failed" in refused.stdout + refused.stderr, refused.stdout + refused.stderr
         assert "Double value is: 1.0" in ros2(env, "param", "get", "/swarm_sim_0", "wind_x", *NO_DAEMON).stdout

@@ -67,6 +67,9 @@ def test_launcher_small_scenario_two_shards(tmp_path, via):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     print(f"launcher on the small scenario via {via}: {wall:.1f} s")
     assert ("nodes via ros2 run" in proc.stdout) == (via == "ros2")
+    # through ros2 the script drives field_world and each shard to active with `ros2 lifecycle set`
+    driven = [ln for ln in proc.stdout.splitlines() if ln.endswith("configured and activated (ros2 lifecycle set)")]
+    assert len(driven) == (3 if via == "ros2" else 0), proc.stdout[-3000:]
     started = [ln for ln in proc.stdout.splitlines() if ln.startswith("run_experiment: started ")]
     assert all(_group_gone(pid) for pid in _started(started[0]).values()), "a node's process group is left"
     assert (out / "earlier.txt").read_text() == "kept"

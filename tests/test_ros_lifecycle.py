@@ -1,4 +1,4 @@
-"""swarm_sim as a managed (lifecycle) node (issue 11, item 5), over a real rclpy graph: with
+"""swarm_sim and field_world as managed (lifecycle) nodes (issue 11, item 5), over a real rclpy graph: with
 autostart false it waits unconfigured; configure asks for the layout, activate flies; a
 deactivated shard holds a broadcast (no state change) and flies it when activated again."""
 
@@ -52,6 +52,56 @@ def test_a_deactivated_shard_holds_the_broadcast_until_activated(ros_context):
         assert np.asarray(uploads[0].visits_per_cell).sum() > 0
     finally:
         for n in (field, swarm, probe):
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown(timeout_sec=1.0)
+
+
+def test_field_world_serves_only_while_active(ros_context):
+    """field_world with autostart false: no latched layout, no service, a shard waits; configure +
+    activate: the shard gets the layout; deactivate withdraws the service (a second shard times out)."""
+    import rclpy
+    import rclpy.executors
+    from bee_interfaces.msg import FieldLayout
+    from lifecycle_msgs.msg import State
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from field_world.node import FieldWorldNode
+    from field_world.topics import LATCHED_QOS, LAYOUT_SERVICE, LAYOUT_TOPIC
+    from swarm_sim.node import SwarmSimNode
+
+    field = FieldWorldNode(context=ros_context, node_name="field_lc", parameter_overrides=[
+        Parameter("scenario", value=SMALL), Parameter("autostart", value=False)])
+    swarm = SwarmSimNode(context=ros_context, node_name="swarm_sim_field_lc")
+    probe = rclpy.create_node("probe_field_lc", context=ros_context)
+    layouts = []
+    probe.create_subscription(FieldLayout, LAYOUT_TOPIC, layouts.append, LATCHED_QOS)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    nodes = [field, swarm, probe]
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        spin_until(ex, lambda: False, 1.0)
+        assert field._state_machine.current_state[0] == State.PRIMARY_STATE_UNCONFIGURED
+        assert not layouts and swarm.shard is None and field.requests_served == 0
+        assert "/" + LAYOUT_SERVICE not in [name for name, _ in probe.get_service_names_and_types_by_node("field_lc", "/")]
+        assert field.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        spin_until(ex, lambda: False, 0.5)
+        assert not layouts and swarm.shard is None                     # inactive: still nothing served
+        assert field.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert spin_until(ex, lambda: swarm.shard is not None and layouts, 20)
+        assert swarm.shard.layout.num_cells == field.layout.num_cells and field.requests_served == 1
+        assert "/" + LAYOUT_SERVICE in [name for name, _ in probe.get_service_names_and_types_by_node("field_lc", "/")]
+        assert field.trigger_deactivate() == TransitionCallbackReturn.SUCCESS and field.service is None
+        late = SwarmSimNode(context=ros_context, node_name="swarm_sim_field_lc_late",
+                            parameter_overrides=[Parameter("layout_timeout", value=1.5)])
+        nodes.append(late)
+        ex.add_node(late)
+        assert spin_until(ex, lambda: late.exit_code is not None, 10) and late.shard is None
+        assert field.requests_served == 1
+    finally:
+        for n in nodes:
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown(timeout_sec=1.0)

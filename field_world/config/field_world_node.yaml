@@ -5,3 +5,4 @@ field_world_node:
   ros__parameters:
     scenario: wind          # built-in scenario name (uniform, nonuniform, wind) or a scenario YAML path
     frame_id: field         # frame_id of the nav_msgs/OccupancyGrid on field/occupancy
+    autostart: true         # configure and activate at start-up (false: `ros2 lifecycle set` drives it)

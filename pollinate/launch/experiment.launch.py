@@ -11,9 +11,9 @@ result files; empty = nowhere), ``wind_estimation`` (true/false), and the quick-
 per plan; 0 = each setting's default), ``key_file`` (the run's signing key: every broadcast and
 upload is signed, docs/SECURITY.md; default ``<out_dir>/run.key``, created when missing). Each node reads its parameter file from
 ``share/<pkg>/config``; the shards get the scenario's wind (the hive never sees it), named
-``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them. The shards are
-lifecycle nodes started with ``autostart:=false``; launch configures each and activates it once
-it is inactive (``ros2 lifecycle set /swarm_sim_k deactivate`` then takes one out of service).
+``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them. field_world and
+the shards are lifecycle nodes started with ``autostart:=false``; launch configures each and
+activates it once it is inactive (``ros2 lifecycle set /swarm_sim_k deactivate`` then takes one out of service).
 
 When the hive exits, everything else is shut down (SIGINT, then launch's SIGTERM/SIGKILL
 escalation). The exit status of ``ros2 launch`` says whether the hive succeeded: 0 when it
@@ -122,8 +122,9 @@ def _nodes(context):
         os.makedirs(out_dir, exist_ok=True)
     key_file = _key_file(arg["key_file"], out_dir)
     hive_params["key_file"] = key_file
-    field = Node(package="field_world", executable="field_world_node", name="field_world_node", output="screen",
-                 parameters=[_config("field_world"), {"scenario": scenario}], cwd=cwd)
+    field = LifecycleNode(package="field_world", executable="field_world_node", name="field_world_node",
+                          namespace="", output="screen", cwd=cwd,
+                          parameters=[_config("field_world"), {"scenario": scenario, "autostart": False}])
     # the shards are managed nodes: launch drives configure, then activate, through their lifecycle services
     swarm = [LifecycleNode(package="swarm_sim", executable="swarm_sim_node", name=f"swarm_sim_{k}", namespace="",
                            output="screen", cwd=cwd,
@@ -132,7 +133,7 @@ def _nodes(context):
                                                               "autostart": False, "key_file": key_file}])
              for k in range(shards)]
     transitions = []
-    for shard in swarm:
+    for shard in [field, *swarm]:
         transitions += [
             RegisterEventHandler(OnStateTransition(target_lifecycle_node=shard, goal_state="inactive", entities=[
                 EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(shard),

@@ -12,6 +12,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <depend>rclpy</depend>
   <depend>bee_interfaces</depend>
+  <depend>geometry_msgs</depend>
 
   <test_depend>python3-pytest</test_depend>
 

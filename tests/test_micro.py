@@ -441,3 +441,36 @@ def test_blocks_option_is_validated():
             MicroModel.from_scenario(sc, blocks=bad)
     with pytest.raises(ValueError, match="threads"):
         MicroModel.from_scenario(sc, blocks=2).simulate(TABLE2[0], 10, seed=0, threads=0)
+
+
+@pytest.mark.parametrize("boundary", ["unbounded", "absorbing"])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_progress_hook_changes_no_result(uniform, backend, boundary):
+    """The live-view hook (``progress=(every, callback)``) pauses the time loop every ``every``
+    steps: visits, end positions and states are bit-identical to a call without it, the
+    callback sees the steps done (every ``every``, then the last), and its final snapshot is the
+    end position of every robot not lost; both backends report the same snapshots."""
+    m = MicroModel.from_scenario(uniform, backend=backend, boundary=boundary)
+    p = TABLE2[0]
+    kw = dict(seed=5, sortie_index=2, shard_index=1, shard_count=2, return_positions=True)
+    ref = m.simulate(p, 400, **kw)
+    snaps = []
+    res = m.simulate(p, 400, progress=(7, lambda step, ids, x, y: snaps.append((step, ids.copy(), x.copy(), y.copy()))),
+                     **kw)
+    assert np.array_equal(res.visits, ref.visits) and res.visits.sum() > 0
+    assert np.array_equal(res.x, ref.x) and np.array_equal(res.y, ref.y) and np.array_equal(res.state, ref.state)
+    assert [s[0] for s in snaps] == list(range(7, m.steps, 7)) + ([m.steps] if m.steps % 7 else [])
+    step, ids, x, y = snaps[-1]
+    alive = np.flatnonzero(ref.state != LOST)
+    order = np.argsort(ids)
+    assert np.array_equal(ids[order], alive)
+    assert np.array_equal(x[order], ref.x[alive]) and np.array_equal(y[order], ref.y[alive])
+    assert not np.array_equal(snaps[0][2], snaps[-1][2])           # the robots moved in between
+    if backend == "numba":
+        other = []
+        MicroModel.from_scenario(uniform, backend="numpy", boundary=boundary).simulate(
+            p, 400, progress=(7, lambda step, ids, x, y: other.append((step, ids.copy(), x.copy(), y.copy()))), **kw)
+        for a, b in zip(snaps, other, strict=True):
+            assert a[0] == b[0] and all(np.array_equal(u, v) for u, v in zip(a[1:], b[1:]))
+    with pytest.raises(ValueError, match="progress"):
+        m.simulate(p, 10, seed=1, progress=(0, print))

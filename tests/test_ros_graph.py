@@ -207,10 +207,10 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
         assert spin_until(ex, lambda: swarm.shard is not None, 10)
         fly = swarm.shard.fly
 
-        def held_fly(b, p):            # the real flight, held in the worker until released
+        def held_fly(b, p, progress=None):     # the real flight, held in the worker until released
             in_flight.set()
             assert release.wait(30), "never released"
-            return fly(b, p)
+            return fly(b, p, progress)
 
         swarm.shard.fly = held_fly
         p = SortieParams(5.0, 3.0, [0.5] * 3, -10.0, 20.0, 2)

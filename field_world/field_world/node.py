@@ -19,7 +19,7 @@ Interfaces (QoS chosen on purpose, see docs/ROS.md; names in :mod:`field_world.t
   transient-local reader gets it;
 * topic ``field/occupancy`` (``nav_msgs/msg/OccupancyGrid``), latched the same way:
   0 free, 50 cultivar 1, 75 cultivar 2, 90 other cultivars, 100 hive (see
-  :mod:`field_world.ros_convert`); resolution = ``cell_size`` in the scenario's unit (ft).
+  :mod:`field_world.ros_convert`); resolution = ``cell_size`` in m (REP 103), frame ``frame_id``.
 
 It runs until SIGINT/SIGTERM (exit 0); a malformed scenario exits 2 with one line.
 """

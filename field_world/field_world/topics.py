@@ -6,6 +6,7 @@ Everything is reliable (see docs/ROS.md for the reasons):
   sortie broadcast (a late shard still gets the current sortie), the hive's status and its
   cumulative visit map (``hive/visit_map``, refreshed after every sortie);
 * ``DIAGNOSTICS_QOS`` -- ``/diagnostics`` from every node (keep-last 10, volatile);
+* ``POSES_QOS`` -- a shard's robot-position snapshots ``~/poses`` (keep-last 1, volatile);
 * ``UPLOAD_QOS`` -- keep-all, transient-local: uploads are never dropped, and an upload
   published before the hive's reader matched still arrives;
 * ``BROADCAST_READER_QOS`` -- a shard's reader of ``hive/sortie``: transient-local like the
@@ -23,6 +24,7 @@ UPLOAD_TOPIC = "swarm/upload"
 STATUS_TOPIC = "hive/status"
 VISIT_MAP_TOPIC = "hive/visit_map"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+POSES_TOPIC = "~/poses"       # a shard's live view: /swarm_sim_<k>/poses
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -35,3 +37,6 @@ VISIT_MAP_QOS = LATCHED_QOS
 #: ``/diagnostics``: as diagnostic_updater publishes it (reliable, volatile, keep-last 10)
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+#: a shard's live view (``~/poses``): reliable, volatile, keep-last 1 -- only the newest snapshot matters
+POSES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)

@@ -13,3 +13,6 @@
     experiment_id: ""       # follow only this experiment ("" = the first one broadcast)
     layout_timeout: 60.0    # [s] give up (exit 1) if field_world does not answer by then
     autostart: true         # configure + activate at start (false: `ros2 lifecycle set <node> configure|activate`)
+    poses_rate: 2.0         # [Hz] live view: robot-position snapshots on ~/poses during a sortie (0 = off)
+    poses_max: 500          # live view: at most this many robots per snapshot (a fixed subsample)
+    frame_id: field         # frame of the snapshots (the field's, as on field/occupancy)

@@ -228,7 +228,7 @@ class MicroModel:
 
     # -----------------------------------------------------------------------------------
     def simulate(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,
-                 shard_count=1, return_positions=False, steps=None, threads=None) -> SortieResult:
+                 shard_count=1, return_positions=False, steps=None, threads=None, progress=None) -> SortieResult:
         """Simulate this shard's robots for one sortie and return a :class:`SortieResult`.
 
         ``params`` is a :class:`bee_agent.params.SortieParams` (a shared ``k_hov`` is
@@ -237,14 +237,27 @@ class MicroModel:
         overrides the number of steps (default ``round(t_s / dt)``). With ``blocks`` set
         (see the class), the blocks fly on ``threads`` threads (default: every core; the
         numba kernel releases the GIL; the result does not depend on ``threads``).
+
+        ``progress``: ``(every, callback)`` -- a hook for a live view: ``callback(step, ids, x,
+        y)`` after every ``every`` steps and after the last one, with the number of steps done
+        and the ids and positions (ft, the field's frame) of the robots still flying or hovering
+        (not the lost ones; arrays the callback must not keep or change). The time loop only
+        pauses for it: the random stream and the arithmetic are the same, so the result is
+        bit-identical to a call without it (tested). Not with ``blocks``.
         """
+        if progress is not None:
+            every, _callback = progress
+            if isinstance(every, bool) or int(every) != every or int(every) < 1:
+                raise ValueError(f"progress: expected (every >= 1, callback), got every={every!r}")
+            if self.blocks is not None:
+                raise ValueError("progress: not available with blocks")
         lay = self.layout
         params = params.for_rows(lay.num_rows)
         n = shard_share(n_robots, shard_index, shard_count)
         n_steps = self.steps if steps is None else int(steps)
         if self.blocks is None:
             rng = make_rng(seed, sortie_index, run_index, shard_index)
-            visits, x, y, state, x0, y0 = self._fly(params, n, rng, n_steps, return_positions)
+            visits, x, y, state, x0, y0 = self._fly(params, n, rng, n_steps, return_positions, progress)
         else:
             visits, x, y, state, x0, y0 = self._fly_blocks(params, n, seed, sortie_index, run_index, shard_index,
                                                            n_steps, return_positions, threads)
@@ -292,9 +305,11 @@ class MicroModel:
         y0 = cat(5) if return_positions else None
         return visits, cat(1), cat(2), cat(3), x0, y0
 
-    def _fly(self, params, n, rng, n_steps, return_positions):
+    def _fly(self, params, n, rng, n_steps, return_positions, progress=None):
         """``n`` robots from the hive for ``n_steps`` steps drawing from ``rng``: returns
-        (visits, x, y, state, x0, y0)."""
+        (visits, x, y, state, x0, y0). With ``progress`` the steps run in chunks of ``every``
+        (the lists, the PCG64 state and the visits carry over unchanged from one chunk to
+        the next), with the callback between chunks."""
         lay = self.layout
         table = hover_probability_per_cell(lay, params.hover_rate_per_row, self.dt)
         switch_x = lay.switch_x(params.switch_row)
@@ -317,7 +332,7 @@ class MicroModel:
 
         if self.backend == "numpy":
             fid, fx, fy, hid, hx, hy = self._run_numpy(rng, x, y, state, fid, visits, n_steps, sigma,
-                                                       params, switch_x, table, absorbing)
+                                                       params, switch_x, table, absorbing, progress)
         else:
             buf = lambda dt_: np.zeros(n, dtype=dt_)  # noqa: E731
             f_id, f_x, f_y = buf(np.int64), buf(np.float64), buf(np.float64)
@@ -327,14 +342,25 @@ class MicroModel:
             f_y[:fid.size] = y[fid]
             counts = np.array([fid.size, 0], dtype=np.int64)
             st = _kernels.pcg64_state_to_array(rng.bit_generator)
-            _kernels.sortie_kernel(
-                st, f_id, f_x, f_y, h_id, h_x, h_y, counts,
-                buf(np.int64), buf(np.float64), buf(np.float64), buf(np.int64),
-                x, y, state, visits,
-                n_steps, self.dt, sigma, float(params.speed), float(params.beacon_x),
-                float(params.beacon_y), float(switch_x), self.wind[0], self.wind[1],
-                float(lay.origin[0]), float(lay.origin[1]), float(lay.cell_size), int(lay.nx),
-                int(lay.ny), table, self.p_resume, absorbing, _fast_hypot())
+            scratch = (buf(np.int64), buf(np.float64), buf(np.float64), buf(np.int64))
+            every = n_steps if progress is None else int(progress[0])
+            done = 0
+            while True:
+                chunk = min(every, n_steps - done)
+                _kernels.sortie_kernel(
+                    st, f_id, f_x, f_y, h_id, h_x, h_y, counts, *scratch,
+                    x, y, state, visits,
+                    chunk, self.dt, sigma, float(params.speed), float(params.beacon_x),
+                    float(params.beacon_y), float(switch_x), self.wind[0], self.wind[1],
+                    float(lay.origin[0]), float(lay.origin[1]), float(lay.cell_size), int(lay.nx),
+                    int(lay.ny), table, self.p_resume, absorbing, _fast_hypot())
+                done += chunk
+                if progress is not None:
+                    nf, nh = int(counts[0]), int(counts[1])
+                    progress[1](done, np.concatenate([f_id[:nf], h_id[:nh]]), np.concatenate([f_x[:nf], h_x[:nh]]),
+                                np.concatenate([f_y[:nf], h_y[:nh]]))
+                if done >= n_steps:
+                    break
             _kernels.pcg64_state_from_array(rng.bit_generator, st)
             nf, nh = int(counts[0]), int(counts[1])
             fid, fx, fy = f_id[:nf], f_x[:nf], f_y[:nf]
@@ -344,7 +370,7 @@ class MicroModel:
         return visits, x, y, state, x0, y0
 
     def _run_numpy(self, rng, x, y, state, fid, visits, n_steps, sigma, params, switch_x, table,
-                   absorbing):
+                   absorbing, progress=None):
         """The time loop, vectorised over robots (the reference implementation).
 
         Works on the flying list ``(fid, fx, fy)`` and the hovering list ``(hid, hx, hy)``
@@ -361,7 +387,8 @@ class MicroModel:
         hid = np.zeros(0, dtype=np.int64)
         hx = np.zeros(0)
         hy = np.zeros(0)
-        for _ in range(n_steps):
+        every = int(progress[0]) if progress is not None else 0
+        for step in range(n_steps):
             # (1) move the flying robots, eq. (2), in flying-list order
             z = rng.standard_normal((fid.size, 2))
             vx, vy = velocity_field(fx, fy, speed=speed, beacon_xy=beacon, switch_x=switch_x, wind=wind)
@@ -379,15 +406,21 @@ class MicroModel:
             started, resumed = controller_step(rng, c, hid.size, table, p_resume)
             record_visits(visits, c[started])
             (fid, fx, fy), (hid, hx, hy) = rebuild_lists((fid, fx, fy), (hid, hx, hy), started, resumed)
+            if every and ((step + 1) % every == 0 or step + 1 == n_steps):
+                progress[1](step + 1, np.concatenate([fid, hid]), np.concatenate([fx, hx]), np.concatenate([fy, hy]))
+        if every and n_steps == 0:
+            progress[1](0, np.concatenate([fid, hid]), np.concatenate([fx, hx]), np.concatenate([fy, hy]))
         return fid, fx, fy, hid, hx, hy
 
     # -----------------------------------------------------------------------------------
     def run_sortie(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,
-                   shard_count=1, threads=None) -> np.ndarray:
+                   shard_count=1, threads=None, progress=None) -> np.ndarray:
         """Visits per cell, (M,) float64 of integer counts, of this shard's robots (``threads``:
-        see :meth:`simulate`; used only with ``blocks``)."""
+        see :meth:`simulate`; used only with ``blocks``; ``progress``: the live-view hook of
+        :meth:`simulate`, which changes no result)."""
         return self.simulate(params, n_robots, seed=seed, sortie_index=sortie_index, run_index=run_index,
-                             shard_index=shard_index, shard_count=shard_count, threads=threads).visits
+                             shard_index=shard_index, shard_count=shard_count, threads=threads,
+                             progress=progress).visits
 
     def run_sortie_sharded(self, params, n_robots, *, seed, sortie_index=1, shard_count=1,
                            run_index=0) -> np.ndarray:

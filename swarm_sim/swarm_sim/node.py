@@ -17,14 +17,18 @@ Parameters (``swarm_sim/config/swarm_sim_node.yaml``; defaults = the built-in
   (``unbounded`` | ``absorbing``): micro-model options;
 * ``experiment_id`` (string, ``""``): follow only this experiment; empty = follow the
   first experiment broadcast;
-* ``layout_timeout`` (float s, 60): give up (exit 1) when no layout arrives by then.
+* ``layout_timeout`` (float s, 60): give up (exit 1) when no layout arrives by then;
+* ``poses_rate`` (float Hz, 2; 0 = off), ``poses_max`` (int, 500), ``frame_id`` (``field``):
+  the live view, snapshots of the robots' positions during a sortie on ``~/poses``
+  (:mod:`swarm_sim.live_view`).
 
 ``k_fly``, ``dt``, ``t_s``, ``N``, ``K`` and the seed come in each broadcast.
 
 Interfaces and QoS (see docs/ROS.md; names in :mod:`field_world.topics`): subscribes
 ``hive/sortie`` (``SortieBroadcast``; reliable, transient-local, depth 1: a shard that
 starts late still receives the current sortie); publishes ``swarm/upload``
-(``VisitUpload``; reliable, keep-all, transient-local: never dropped); calls
+(``VisitUpload``; reliable, keep-all, transient-local: never dropped) and ``~/poses``
+(``geometry_msgs/PoseArray``, m, reliable, volatile, keep-last 1); calls
 ``field/get_layout``.
 
 Threading: a sortie runs in a worker thread (one at a time, in order), never in the
@@ -43,18 +47,20 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from bee_agent.broadcast import FLY, BroadcastRejected
 from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters, run_node
-from field_world.topics import BROADCAST_READER_QOS, SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC
+from field_world.topics import (BROADCAST_READER_QOS, POSES_QOS, POSES_TOPIC, SORTIE_TOPIC, UPLOAD_QOS,
+                                UPLOAD_TOPIC)
 
 from field_world.ros_convert import publishers_of, sign_msg, signature_problem
 from field_world.signing import load_key
 
-from .ros_convert import broadcast_from_msg, upload_to_msg
+from .live_view import PoseSnapshots
+from .ros_convert import broadcast_from_msg, pose_array_msg, upload_to_msg
 from .parameters import SPECS
 from .shard import Shard, check_shard_settings
 
 DEFAULTS = {"shard_index": 0, "shard_count": 1, "wind_x": 1.0, "wind_y": -2.0, "backend": "auto",
             "boundary": "unbounded", "experiment_id": "", "layout_timeout": 60.0, "autostart": True,
-            "key_file": ""}
+            "key_file": "", "poses_rate": 2.0, "poses_max": 500, "frame_id": "field"}
 
 
 class SwarmSimNode(LifecycleNode):
@@ -85,6 +91,7 @@ class SwarmSimNode(LifecycleNode):
         self.active = False               # lifecycle state active: broadcasts are flown
         self._held = None                 # the last broadcast that came while inactive
         self.layout_client = None
+        self.poses_pub = None             # the live view's publisher (poses_rate > 0)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.diagnostics = Diagnostics(self, f"shard {self.shard_index} of {self.shard_count}", self._diagnose)
         if cfg["autostart"]:
@@ -95,6 +102,9 @@ class SwarmSimNode(LifecycleNode):
     def on_configure(self, state):
         """unconfigured -> inactive: the upload publisher, and the layout asked from field_world."""
         self.upload_pub = self.create_publisher(self._VisitUpload, UPLOAD_TOPIC, UPLOAD_QOS)
+        if self.config["poses_rate"] > 0:
+            from geometry_msgs.msg import PoseArray
+            self.poses_pub = self.create_publisher(PoseArray, POSES_TOPIC, POSES_QOS)
         self.layout_client = LayoutClient(self, on_layout=self._on_layout, on_failure=self._on_no_layout,
                                           timeout=self.config["layout_timeout"])
         self.get_logger().info(f"shard {self.shard_index} of {self.shard_count}: wind {self.wind}, backend "
@@ -183,7 +193,7 @@ class SwarmSimNode(LifecycleNode):
     def _fly(self, b, params):
         """Worker thread: fly the shard's robots and publish the upload."""
         try:
-            up = self.shard.fly(b, params)
+            up = self.shard.fly(b, params, self._live_view(b))
             out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
             self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
             self.last_robots = up.robots_flown
@@ -195,6 +205,17 @@ class SwarmSimNode(LifecycleNode):
         finally:
             with self._lock:
                 self._pending -= 1
+
+    def _live_view(self, b):
+        """The progress hook publishing this sortie's snapshots on ~/poses (None when off)."""
+        if self.poses_pub is None:
+            return None
+        frame = self.config["frame_id"]
+        emit = lambda step, x, y: self.poses_pub.publish(  # noqa: E731
+            pose_array_msg(x, y, frame_id=frame, stamp=self.get_clock().now().to_msg()))
+        return PoseSnapshots(emit, rate=self.config["poses_rate"], max_poses=self.config["poses_max"],
+                             n_robots=self.shard.share(b.robot_count),
+                             n_steps=self.shard.model(b).steps).progress
 
     def _run_logged(self, fn, what):
         try:

@@ -20,6 +20,10 @@ SPECS = {
     "layout_timeout": ParamSpec("give up (exit 1) when field_world has not answered by then [s]",
                                 range=(0.1, 86400.0)),
     "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
+    "poses_rate": ParamSpec("live view: robot-position snapshots per second on ~/poses during a sortie "
+                            "(geometry_msgs/PoseArray, m) [Hz]; 0: off", range=(0.0, 100.0)),
+    "poses_max": ParamSpec("live view: at most this many robots per snapshot (a fixed subsample)", range=(1, 1000000)),
+    "frame_id": ParamSpec("frame_id of the snapshots (the field's frame, as on field/occupancy)"),
     "autostart": ParamSpec("configure and activate at start-up (false: wait for `ros2 lifecycle set` or the "
                            "launch file)"),
 }

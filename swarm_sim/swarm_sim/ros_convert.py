@@ -47,3 +47,22 @@ def upload_to_msg(up: Upload, *, stamp=None):
     msg.simulated_time = float(up.simulated_time)
     msg.wall_time = float(up.wall_time)
     return msg
+
+
+def pose_array_msg(x_m, y_m, *, frame_id: str, stamp=None):
+    """A ``geometry_msgs/PoseArray`` of robots at ``(x_m, y_m)`` (metres, already converted by
+    :mod:`field_world.units`) on the field plane (z 0, identity orientation) in ``frame_id``."""
+    from geometry_msgs.msg import Pose, PoseArray
+
+    msg = PoseArray()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    poses = []
+    for xi, yi in zip(np.asarray(x_m, dtype=np.float64).tolist(), np.asarray(y_m, dtype=np.float64).tolist()):
+        pose = Pose()
+        pose.position.x, pose.position.y = xi, yi
+        pose.orientation.w = 1.0
+        poses.append(pose)
+    msg.poses = poses
+    return msg

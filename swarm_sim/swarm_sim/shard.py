@@ -74,13 +74,14 @@ class Shard:
             self._models = {key: model}
         return model
 
-    def fly(self, broadcast, params) -> Upload:
-        """Simulate this shard's robots for ``broadcast`` (with its validated ``params``)."""
+    def fly(self, broadcast, params, progress=None) -> Upload:
+        """Simulate this shard's robots for ``broadcast`` (with its validated ``params``);
+        ``progress``: the live-view hook of :meth:`MicroModel.simulate` (changes no result)."""
         t0 = time.monotonic()
         model = self.model(broadcast)
         visits = model.run_sortie(params, broadcast.robot_count, seed=broadcast.seed,
                                   sortie_index=broadcast.sortie_index, run_index=0, shard_index=self.shard_index,
-                                  shard_count=self.shard_count)
+                                  shard_count=self.shard_count, progress=progress)
         return Upload(experiment_id=broadcast.experiment_id, sortie_index=int(broadcast.sortie_index),
                       shard_index=self.shard_index, shard_count=self.shard_count,
                       robots_flown=self.share(broadcast.robot_count), nx=self.layout.nx, ny=self.layout.ny,

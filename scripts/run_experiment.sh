@@ -241,8 +241,11 @@ others() { local n; for n in "${ORDER[@]}"; do [[ "$n" == hive ]] || printf '%s\
 
 declare -A RCS=()
 declare -A FORCED=()
+LC_PIDS=()                  # the lifecycle helpers still running (--via ros2)
 on_signal() {  # on_signal SIG CODE
     trap '' INT TERM
+    local lc
+    for lc in "${LC_PIDS[@]}"; do kill -- "-$lc" 2>/dev/null; done
     echo "run_experiment: SIG$1 received; stopping the hive (it keeps what is on disk), then the other nodes"
     [[ -n "${PIDS[hive]+x}" ]] && signal_groups hive
     mapfile -t rest < <(others)
@@ -267,19 +270,16 @@ for ((k = 0; k < SHARDS; k++)); do
         -p "shard_index:=$k" -p "shard_count:=$SHARDS" -p "wind_x:=$WIND_X" -p "wind_y:=$WIND_Y" \
         -p "key_file:=$KEY_FILE" -p "autostart:=$AUTOSTART"
 done
-start hive hive_supervisor hive_supervisor_node --ros-args --params-file "$CFG_HIVE" -p "scenario:=$SCENARIO" \
-    -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" -p "key_file:=$KEY_FILE" "${HIVE_EXTRA[@]}"
-PIDLIST=""; for name in "${ORDER[@]}"; do PIDLIST+="$name=${PIDS[$name]} "; done
-echo "run_experiment: started ${PIDLIST% }"
 
 # Through ros2: drive each lifecycle node to active (configure, then activate), all in parallel,
 # each transition retried (`--no-daemon`: no ros2 daemon is left behind) until it succeeds or
-# LIFECYCLE_TIMEOUT s have passed.
+# LIFECYCLE_TIMEOUT s have passed; the hive starts once they are all active (its sortie timeout
+# runs from its first broadcast). Each helper has a process group of its own (on_signal ends it).
 lifecycle_up() {  # lifecycle_up NODE: 0 when NODE reached active
     local node="$1" transition out end=$(( $(date +%s) + LIFECYCLE_TIMEOUT ))
     for transition in configure activate; do
         while :; do
-            out="$(timeout -k 2 "$LIFECYCLE_TIMEOUT" ros2 lifecycle set --no-daemon --spin-time 1 \
+            out="$(timeout --foreground -k 2 "$LIFECYCLE_TIMEOUT" ros2 lifecycle set --no-daemon --spin-time 1 \
                    "$node" "$transition" 2>&1 </dev/null)"
             [[ "$out" == *"Transitioning successful"* ]] && break
             if (( $(date +%s) >= end )); then
@@ -293,14 +293,14 @@ lifecycle_up() {  # lifecycle_up NODE: 0 when NODE reached active
     echo "run_experiment: $node: configured and activated (ros2 lifecycle set)"
 }
 if [[ "$AUTOSTART" == false ]]; then
-    LC_PIDS=()
-    set +m                    # the helpers below are plain children, ended with the script
-    lifecycle_up /field_world_node & LC_PIDS+=($!)
-    for ((k = 0; k < SHARDS; k++)); do lifecycle_up "/swarm_sim_$k" & LC_PIDS+=($!); done
+    lifecycle_up /field_world_node {DOMAIN_FD}>&- & LC_PIDS+=($!)
+    for ((k = 0; k < SHARDS; k++)); do lifecycle_up "/swarm_sim_$k" {DOMAIN_FD}>&- & LC_PIDS+=($!); done
     LC_FAIL=0
     for pid in "${LC_PIDS[@]}"; do wait "$pid" || LC_FAIL=1; done
-    set -m
+    LC_PIDS=()
     if [[ $LC_FAIL -ne 0 ]]; then
+        PIDLIST=""; for name in "${ORDER[@]}"; do PIDLIST+="$name=${PIDS[$name]} "; done
+        echo "run_experiment: started ${PIDLIST% }"
         echo "run_experiment: a lifecycle node did not become active; stopping every node"
         trap - INT TERM
         signal_groups "${ORDER[@]}"
@@ -308,6 +308,10 @@ if [[ "$AUTOSTART" == false ]]; then
         exit 1
     fi
 fi
+start hive hive_supervisor hive_supervisor_node --ros-args --params-file "$CFG_HIVE" -p "scenario:=$SCENARIO" \
+    -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" -p "key_file:=$KEY_FILE" "${HIVE_EXTRA[@]}"
+PIDLIST=""; for name in "${ORDER[@]}"; do PIDLIST+="$name=${PIDS[$name]} "; done
+echo "run_experiment: started ${PIDLIST% }"
 
 # Stream the hive's log while it runs.
 tail -n +1 -F --pid="${PIDS[hive]}" "$LOG/hive.log" 2>/dev/null | sed -u 's/^/[hive] /' &

@@ -212,3 +212,31 @@ def test_an_unsafe_scenario_name_is_refused_before_anything_starts(tmp_path):
     assert "Traceback" not in proc.stderr and "started" not in proc.stdout
     after = set(os.listdir(os.path.join(REPO, "out"))) if os.path.isdir(os.path.join(REPO, "out")) else set()
     assert after == before
+
+
+@pytest.mark.skipif(ROS2 is None, reason="no ros2 command (make ros2-tools builds it from ../shared/tools/ros2-cli)")
+def test_a_node_that_never_becomes_active_stops_the_run_in_time(tmp_path):
+    """--via ros2 when `ros2 lifecycle set` never succeeds (a ros2 whose lifecycle verb answers
+    'Node not found', everything else the real ros2): after LIFECYCLE_TIMEOUT s the launcher
+    names the node, stops every node (no process group left) and exits 1; nothing was flown."""
+    fake = tmp_path / "bin" / "ros2"
+    fake.parent.mkdir()
+    fake.write_text(f'#!/bin/bash\n[[ "$1" == lifecycle ]] && {{ echo "Node not found" >&2; exit 1; }}\n'
+                    f'exec {ROS2} "$@"\n')
+    fake.chmod(0o755)
+    env = _env()
+    env["PATH"] = str(fake.parent) + os.pathsep + env["PATH"]
+    env["LIFECYCLE_TIMEOUT"] = "3"
+    out = tmp_path / "run"
+    t0 = time.monotonic()
+    proc = subprocess.run(["bash", SCRIPT, "--scenario", SMALL, "--shards", "1", "--out", str(out), "--via", "ros2",
+                           "--domain-id", str(allocate_domain_id())], env=env, capture_output=True, text=True,
+                          timeout=120)
+    wall = time.monotonic() - t0
+    assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-2000:]
+    assert "did not succeed within 3 s" in proc.stdout and "/field_world_node" in proc.stdout, proc.stdout[-3000:]
+    assert "a lifecycle node did not become active; stopping every node" in proc.stdout
+    started = [ln for ln in proc.stdout.splitlines() if ln.startswith("run_experiment: started ")]
+    assert all(_group_gone(pid) for pid in _started(started[0]).values()), "a node's process group is left"
+    assert not (out / "result.json").exists()
+    assert wall < 60, wall

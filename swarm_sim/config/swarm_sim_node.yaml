@@ -15,3 +15,6 @@
     autostart: true         # configure + activate at start (false: `ros2 lifecycle set <node> configure|activate`)
     key_file: ""            # the run's signing key (0600 file; the launcher passes DIR/run.key); "" = unsigned
     heartbeat_period: 0.5   # [s] between two "still alive" messages on swarm/heartbeat (0 = none)
+    poses_rate: 2.0         # [Hz] live view: robot-position snapshots on ~/poses during a sortie (0 = off)
+    poses_max: 500          # live view: at most this many robots per snapshot (a fixed subsample)
+    frame_id: field         # frame of the snapshots (the field's, as on field/occupancy)

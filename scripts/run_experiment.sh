@@ -276,12 +276,17 @@ done
 # LIFECYCLE_TIMEOUT s have passed; the hive starts once they are all active (its sortie timeout
 # runs from its first broadcast). Each helper has a process group of its own (on_signal ends it).
 lifecycle_up() {  # lifecycle_up NODE: 0 when NODE reached active
-    local node="$1" transition out end=$(( $(date +%s) + LIFECYCLE_TIMEOUT ))
+    local node="$1" transition goal out end=$(( $(date +%s) + LIFECYCLE_TIMEOUT ))
     for transition in configure activate; do
+        [[ "$transition" == configure ]] && goal=inactive || goal=active
         while :; do
-            out="$(timeout --foreground -k 2 "$LIFECYCLE_TIMEOUT" ros2 lifecycle set --no-daemon --spin-time 1 \
+            # each attempt is bounded on its own (a call that hangs in discovery is retried), and a
+            # transition whose answer was lost is recognised by the node's state
+            out="$(timeout --foreground -k 2 15 ros2 lifecycle set --no-daemon --spin-time 1 \
                    "$node" "$transition" 2>&1 </dev/null)"
             [[ "$out" == *"Transitioning successful"* ]] && break
+            [[ "$(timeout --foreground -k 2 15 ros2 lifecycle get --no-daemon --spin-time 1 "$node" 2>/dev/null \
+                  </dev/null)" == "$goal "* ]] && break
             if (( $(date +%s) >= end )); then
                 echo "run_experiment: $node: 'ros2 lifecycle set $node $transition' did not succeed within" \
                      "${LIFECYCLE_TIMEOUT} s: ${out##*$'\n'}"

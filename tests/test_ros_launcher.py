@@ -90,9 +90,9 @@ def test_launcher_small_scenario_two_shards(tmp_path, via):
 
 
 @pytest.mark.parametrize("timeout,expected,within", [
-    (4.0, "waiting for upload(s) from shard(s) 1 of 2", 4.0 + 45),          # the sortie's deadline
+    # (the sortie's deadline alone is tested on the engine: tests/test_experiment.py)
     (600.0, "shard(s) 1 of 2 lost: no heartbeat for more than 5 s", 5.0 + 25),  # the heartbeat, long before it
-], ids=["deadline", "heartbeat"])
+], ids=["heartbeat"])
 def test_killed_shard_makes_the_hive_fail_in_time(tmp_path, timeout, expected, within):
     """kill -9 of a shard after it uploaded sortie 1: the hive fails naming it, at the sortie's
     deadline or, sooner, once the shard's heartbeat has stopped for shard_loss_timeout (5 s)."""

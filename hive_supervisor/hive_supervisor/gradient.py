@@ -181,29 +181,12 @@ if _nb is not None:
     def _backward_c(C, F, gk):  # pragma: no cover - compiled
         """Adjoint sweep from ``lambda_T = 0``; returns the sums ``P`` (6, ny+2, nx+2):
         own, east, west, north, south neighbour's fly adjoint and own hover adjoint,
-        each times the cell's ``fly_n``, summed over n."""
+        each times the cell's ``fly_n``, summed over n (one :func:`_backward_seg_c`
+        sweep over every step)."""
         n_steps, ny2, nx2 = F.shape
-        L0 = np.zeros((2, ny2, nx2))
-        L1 = np.zeros((2, ny2, nx2))
+        L = np.zeros((2, ny2, nx2))
         P = np.zeros((6, ny2, nx2))
-        for n in range(n_steps - 1, -1, -1):
-            for iy in range(1, ny2 - 1):
-                for ix in range(1, nx2 - 1):
-                    f = F[n, iy, ix]
-                    P[0, iy, ix] += L0[0, iy, ix] * f
-                    P[1, iy, ix] += L0[0, iy, ix + 1] * f
-                    P[2, iy, ix] += L0[0, iy, ix - 1] * f
-                    P[3, iy, ix] += L0[0, iy + 1, ix] * f
-                    P[4, iy, ix] += L0[0, iy - 1, ix] * f
-                    P[5, iy, ix] += L0[1, iy, ix] * f
-                for ix in range(1, nx2 - 1):
-                    lc = L0[0, iy, ix]
-                    lh = L0[1, iy, ix]
-                    L1[0, iy, ix] = (C[0, iy, ix] * lc + C[1, iy, ix + 1] * L0[0, iy, ix + 1]
-                                     + C[2, iy, ix - 1] * L0[0, iy, ix - 1] + C[3, iy + 1, ix] * L0[0, iy + 1, ix]
-                                     + C[4, iy - 1, ix] * L0[0, iy - 1, ix] + C[6, iy, ix] * lh + gk[iy, ix])
-                    L1[1, iy, ix] = C[5, iy, ix] * lc + (1.0 - C[5, iy, ix]) * lh
-            L0, L1 = L1, L0
+        _backward_seg_c(C, F, n_steps, gk, L, P)
         return P
 
     @_nb.njit(cache=True, nogil=True, fastmath=True)

@@ -101,12 +101,7 @@ def transfer_rates(grid, params, *, scheme: str, switch_x: float, drift=(0.0, 0.
         k = np.maximum(kd - kv2, 0.0) + kv1
     else:
         raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
-    has_nbr = grid.neighbours >= 0
-    rates = np.where(has_nbr, k, 0.0)
-    loss = np.where(has_nbr, 0.0, k).sum(axis=0) if boundary_loss else np.zeros(grid.size)
-    khov = np.zeros(grid.size)
-    khov[grid.flower] = params.hover_rate_per_row[grid.row[grid.flower] - 1]     # eq. (8)
-    return Stencil(rates=rates, loss=loss, k_hov=khov)
+    return _stencil(grid, params, k, boundary_loss)
 
 
 def graded_rates(grid, params, *, switch_x: float, drift=(0.0, 0.0), boundary_loss: bool = True) -> Stencil:
@@ -130,6 +125,13 @@ def graded_rates(grid, params, *, switch_x: float, drift=(0.0, 0.0), boundary_lo
     vn = np.stack([vx[0], -vx[1], vy[2], -vy[3]])
     s, h = grid.spacing, grid.width
     k = np.maximum(D - 0.5 * np.abs(vn) * s, 0.0) / (s * h) + np.maximum(vn, 0.0) / h
+    return _stencil(grid, params, k, boundary_loss)
+
+
+def _stencil(grid, params, k, boundary_loss) -> Stencil:
+    """The :class:`Stencil` of per-direction rates ``k`` (4, cells): rates to existing
+    neighbours (reaction 3), the rest summed into the loss of eq. (4) (none with
+    ``boundary_loss=False``), and the hover rate of each flower cell's row (eq. 8)."""
     has_nbr = grid.neighbours >= 0
     rates = np.where(has_nbr, k, 0.0)
     loss = np.where(has_nbr, 0.0, k).sum(axis=0) if boundary_loss else np.zeros(grid.size)

@@ -78,12 +78,14 @@ def run_node(make_node, *, name: str, args=None, interrupted_code=EXIT_OK, linge
         executor = rclpy.executors.SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not received and getattr(node, "exit_code", None) is None:
-            executor.spin_once(timeout_sec=0.1)
+            if not _spin_once(executor, 0.1, received):
+                break
         finished = getattr(node, "exit_code", None)
         if finished is not None:
             t_end = time.monotonic() + linger
-            while rclpy.ok() and time.monotonic() < t_end:
-                executor.spin_once(timeout_sec=0.05)
+            while rclpy.ok() and not received and time.monotonic() < t_end:
+                if not _spin_once(executor, 0.05, received):
+                    break
         code = finished if finished is not None else interrupted()
     except ValueError as exc:          # bad parameters or scenario: one line, no traceback
         print(f"{name}: {exc}", file=sys.stderr)
@@ -101,6 +103,28 @@ def run_node(make_node, *, name: str, args=None, interrupted_code=EXIT_OK, linge
         rclpy.try_shutdown()
         watchdog.cancel()
     return code
+
+
+def _spin_once(executor, timeout: float, received: list) -> bool:
+    """One ``executor.spin_once``; False when the context was shut down under it.
+
+    A SIGINT/SIGTERM arriving while ``spin_once`` is inside rcl (rclpy's handler shuts the
+    context down from the signal) makes rcl raise ``RCLError`` ("the given context is not
+    valid") instead of ``ExternalShutdownException``, depending on the exact instant. Either
+    way the run was interrupted: that is reported as False, never as a traceback. An error
+    while the context is still valid and no signal arrived is a real one and propagates."""
+    import rclpy
+    import rclpy.executors
+
+    try:
+        executor.spin_once(timeout_sec=timeout)
+        return True
+    except rclpy.executors.ExternalShutdownException:
+        return False
+    except Exception:
+        if received or not rclpy.ok():
+            return False
+        raise
 
 
 def exit_watchdog(code: int, seconds: float = 3.0, name: str = "node") -> threading.Timer:

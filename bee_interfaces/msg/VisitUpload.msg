@@ -15,4 +15,7 @@ float64[] visits_per_cell       # visit counts; length nx*ny, row-major: index i
                                 # cell 0 at the south-west corner [visits]
 float64 simulated_time          # simulated time covered by this shard's sortie [s]
 float64 wall_time               # wall-clock time the shard spent computing it [s]
+uint32 robots_landed             # robots of this upload's share back at the hive so far (landed, not failed); at the final batch, every robot that returned
+uint32 batch_index              # 0-based index of this batch of the shard's uploads in this sortie (0 when the shard uploads once)
+bool final                      # true on the shard's last upload of this sortie (always true when it uploads once)
 string signature               # HMAC-SHA256 (hex) over every other field but the header, keyed by the run's secret ("" = unsigned); docs/SECURITY.md

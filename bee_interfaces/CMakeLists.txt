@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/VisitUpload.msg"
   "msg/HiveStatus.msg"
   "msg/ShardHeartbeat.msg"
+  "msg/ShareAssignment.msg"
   "srv/GetFieldLayout.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

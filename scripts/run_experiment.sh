@@ -7,6 +7,7 @@
 #                             [--sorties BETA] [--strategy open|closed] [--optimizer NAME]
 #                             [--sortie-timeout SEC] [--wind-estimation] [--target-margin FRAC]
 #                             [--via auto|ros2|venv] [--key-file PATH] [--fresh]
+#                             [--on-shard-loss fail|reassign] [--shard-loss-timeout SEC]
 #
 # Defaults: the built-in wind scenario, 1 shard, seed 0, --out out/experiment-<scenario>-seed<S>
 # (the scenario's name slugged to [A-Za-z0-9._-]), and a domain id in 1..39 that no other run of
@@ -28,8 +29,13 @@
 # its own process group; signals go to the whole group. When the hive ends, the others get SIGINT, SIGTERM after a grace period,
 # SIGKILL as a last resort; no process is left behind. SIGINT/SIGTERM to this script stop the
 # hive first (it keeps what it has on disk), then the rest, in the same way.
+# --on-shard-loss, --shard-loss-timeout: the hive's on_shard_loss and shard_loss_timeout (a shard
+# silent that long while its upload is missing is lost; fail = the sortie fails naming it, the
+# default; reassign = a live shard flies its share from the lost shard's own stream: the same
+# result). With reassign a shard that dies before the hive finishes is reported but is no failure.
 # Exit status: the hive's (0 done, 1 failed e.g. a shard's upload timed out, 2 configuration
-# error), 1 if any other node failed, 2 for a bad option, 130/143 when interrupted by SIGINT/SIGTERM.
+# error), 1 if any other node failed (under reassign: a shard dying is not), 2 for a bad option,
+# 130/143 when interrupted by SIGINT/SIGTERM.
 # All traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 # Environment: VENV (default <repo>/.venv), GRACE (seconds between the stop signals, default 5),
 # BEE_DOMAIN_RANGE (LO-HI the domain id is picked from, default 1-39), BEE_DOMAIN_LOCK_DIR,
@@ -50,8 +56,9 @@ SEED=0
 HIVE_EXTRA=()
 KEY_FILE=""
 VIA=auto
+ON_SHARD_LOSS=fail
 
-usage() { sed -n '2,37p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,44p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { printf 'run_experiment: %s\n' "$*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
 # Option values are checked here, so that nothing but a plain number or word reaches a node's
@@ -80,6 +87,10 @@ while [[ $# -gt 0 ]]; do
         --wind-estimation) HIVE_EXTRA+=(-p "wind_estimation:=true"); shift ;;
         --fresh) HIVE_EXTRA+=(-p "fresh:=true"); shift ;;
         --key-file) need "$@"; KEY_FILE="$2"; shift 2 ;;
+        --on-shard-loss) need "$@"; [[ "$2" =~ ^(fail|reassign)$ ]] \
+            || die "--on-shard-loss: expected fail or reassign, got '$2'"
+            ON_SHARD_LOSS="$2"; HIVE_EXTRA+=(-p "on_shard_loss:=$2"); shift 2 ;;
+        --shard-loss-timeout) need "$@"; float_opt "$1" "$2"; LOSS_TIMEOUT="$2"; HIVE_EXTRA+=(-p "shard_loss_timeout:=$(as_float "$2")"); shift 2 ;;
         --via) need "$@"; VIA="$2"; shift 2 ;;
         -h|--help) usage; exit 0 ;;
         *) die "unknown option $1 (see --help)" ;;
@@ -90,6 +101,8 @@ done
 [[ "$SEED" =~ ^[0-9]{1,19}$ ]] || die "--seed: expected a non-negative integer, got '$SEED'"
 [[ -z "$DOMAIN_ID" || ( "$DOMAIN_ID" =~ ^[0-9]{1,3}$ && "$DOMAIN_ID" -le 232 ) ]] \
     || die "--domain-id: expected 0..232, got '$DOMAIN_ID'"
+[[ "$ON_SHARD_LOSS" == reassign && "${LOSS_TIMEOUT:-5}" =~ ^[0.]+([eE].*)?$ ]] \
+    && die "--on-shard-loss: reassign needs --shard-loss-timeout > 0 (a lost shard is noticed by its heartbeat)"
 [[ "$VIA" =~ ^(auto|ros2|venv)$ ]] || die "--via: expected auto, ros2 or venv, got '$VIA'"
 [[ -x "$VENV/bin/python" ]] || die "no $VENV: run scripts/setup_env.sh (make setup) first"
 
@@ -352,6 +365,9 @@ for name in "${ORDER[@]}"; do
     printf '  %-10s %s%s   log: %s\n' "$name" "$rc" "$note" "$LOG/$name.log"
     if [[ "$name" == hive ]]; then
         [[ "$rc" == 0 ]] || STATUS="$rc"
+    elif [[ "$ON_SHARD_LOSS" == reassign && "$name" == swarm_* && "${RCS[hive]}" == 0 && "${FORCED[$name]:-}" != KILL \
+            && " ${EARLY[*]-} " == *" $name "* ]]; then
+        echo "  -> $name was lost during the run; the hive flew its share elsewhere (on_shard_loss reassign)"
     elif [[ "$rc" != 0 || "${FORCED[$name]:-}" == KILL ]]; then
         [[ "$STATUS" == 0 ]] && STATUS=1
         echo "  -> $name failed; last lines of its log:"; tail -n 5 "$LOG/$name.log" | sed 's/^/     /'

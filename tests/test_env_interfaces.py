@@ -33,7 +33,12 @@ EXPECTED_FIELDS = {
         "header": "std_msgs/Header", "experiment_id": "string", "sortie_index": "uint32", "shard_index": "uint32",
         "shard_count": "uint32", "robots_flown": "uint32", "nx": "uint32", "ny": "uint32",
         "visits_per_cell": "sequence<double>", "simulated_time": "double", "wall_time": "double",
-        "robots_landed": "uint32", "batch_index": "uint32", "final": "boolean", "signature": "string",
+        "robots_landed": "uint32", "batch_index": "uint32", "final": "boolean", "flown_by": "uint32",
+        "signature": "string",
+    },
+    "ShareAssignment": {
+        "header": "std_msgs/Header", "experiment_id": "string", "sortie_index": "uint32", "share_index": "uint32",
+        "assigned_to": "uint32", "shard_count": "uint32", "signature": "string",
     },
     "FieldLayout": {
         "cell_size": "double", "nx": "uint32", "ny": "uint32", "origin_x": "double",
@@ -74,7 +79,7 @@ def make_visit_upload(nx=NX, ny=NY, shard_index=2):
         experiment_id="exp-42", sortie_index=7, shard_index=shard_index, shard_count=4,
         robots_flown=1000, nx=nx, ny=ny,
         visits_per_cell=array.array("d", [math.sin(i) * 100.0 + i for i in range(nx * ny)]),
-        simulated_time=1800.0, wall_time=0.8125)
+        simulated_time=1800.0, wall_time=0.8125, flown_by=3)
 
 
 def make_field_layout():
@@ -102,7 +107,13 @@ def make_shard_heartbeat():
                                signature="ab" * 32)
 
 
+def make_share_assignment():
+    return bmsg.ShareAssignment(experiment_id="exp-42", sortie_index=2, share_index=1, assigned_to=0, shard_count=4,
+                                signature="cd" * 32)
+
+
 FACTORIES = {
+    "ShareAssignment": make_share_assignment,
     "ShardHeartbeat": make_shard_heartbeat,
     "SortieBroadcast": make_sortie_broadcast,
     "VisitUpload": make_visit_upload,

@@ -2,7 +2,7 @@
 
 :class:`Upload` is the ROS-free form of a ``bee_interfaces/VisitUpload`` message (same
 field names): the per-cell visit counts recorded by the robots of one share
-(:mod:`bee_agent.shares`) during sortie ``sortie_index`` of experiment
+(:mod:`bee_agent.shares`; ``flown_by`` says which shard flew it) during sortie ``sortie_index`` of experiment
 ``experiment_id``. The simulator shards build it, the hive validates and sums it
 (``hive_supervisor.uploads``); the in-process loop passes it without a message.
 """
@@ -29,10 +29,18 @@ class Upload:
     visits_per_cell: np.ndarray
     simulated_time: float = 0.0
     wall_time: float = 0.0
+    flown_by: int | None = None     # the shard that flew this share (None: shard_index itself)
+
+    @property
+    def flier(self) -> int:
+        """The shard that actually flew the share: ``flown_by``, or ``shard_index`` when unset
+        (a lost shard's share reassigned to a live one: :mod:`bee_agent.assignment`)."""
+        return int(self.shard_index if self.flown_by is None else self.flown_by)
 
     def same_content(self, other: "Upload") -> bool:
         """True when both carry the same data (the timing fields ignored: a resend of the
-        same result is the same upload)."""
+        same result is the same upload; ``flown_by`` too: a share flown by another shard from
+        the same stream is the same upload)."""
         return (self.experiment_id == other.experiment_id and self.sortie_index == other.sortie_index
                 and self.shard_index == other.shard_index and self.shard_count == other.shard_count
                 and self.robots_flown == other.robots_flown and self.nx == other.nx and self.ny == other.ny

@@ -18,4 +18,5 @@ float64 wall_time               # wall-clock time the shard spent computing it [
 uint32 robots_landed             # robots of this upload's share back at the hive so far (landed, not failed); at the final batch, every robot that returned
 uint32 batch_index              # 0-based index of this batch of the shard's uploads in this sortie (0 when the shard uploads once)
 bool final                      # true on the shard's last upload of this sortie (always true when it uploads once)
+uint32 flown_by                 # the shard that actually flew this share (= shard_index normally; another live shard's index when the hive reassigned a lost shard's share, on_shard_loss reassign)
 string signature               # HMAC-SHA256 (hex) over every other field but the header, keyed by the run's secret ("" = unsigned); docs/SECURITY.md

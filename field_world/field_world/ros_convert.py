@@ -199,7 +199,8 @@ def visit_map_msg(layout: FieldLayout, visits, *, frame_id: str = "field", stamp
 # ------------------------------------------------------------------------------------
 # message signatures (field_world.signing; docs/SECURITY.md)
 # ------------------------------------------------------------------------------------
-SIGNED_MESSAGES = {"SortieBroadcast": "broadcast", "VisitUpload": "upload", "ShardHeartbeat": "heartbeat"}
+SIGNED_MESSAGES = {"SortieBroadcast": "broadcast", "VisitUpload": "upload", "ShardHeartbeat": "heartbeat",
+                   "ShareAssignment": "assignment"}
 UNSIGNED_FIELDS = ("header", "signature")
 
 

@@ -9,6 +9,9 @@ Everything is reliable (see docs/ROS.md for the reasons):
 * ``POSES_QOS`` -- a shard's robot-position snapshots ``~/poses`` (keep-last 1, volatile);
 * ``UPLOAD_QOS`` -- keep-all, transient-local: uploads are never dropped, and an upload
   published before the hive's reader matched still arrives;
+* ``ASSIGNMENT_QOS`` -- ``hive/assignment`` (a lost shard's share handed to a live shard,
+  ``on_shard_loss`` reassign): keep-all, transient-local like the uploads, so no assignment is
+  lost or pushed out, and a shard that (re)starts late still sees the current sortie's;
 * ``HEARTBEAT_QOS`` -- ``swarm/heartbeat`` (keep-last 10, volatile): a shard's "still alive";
 * ``BROADCAST_READER_QOS`` -- a shard's reader of ``hive/sortie``: transient-local like the
   writer, but keep-all, so that a burst of foreign or rejected broadcasts can never push the
@@ -23,6 +26,7 @@ OCCUPANCY_TOPIC = "field/occupancy"
 SORTIE_TOPIC = "hive/sortie"
 UPLOAD_TOPIC = "swarm/upload"
 HEARTBEAT_TOPIC = "swarm/heartbeat"
+ASSIGNMENT_TOPIC = "hive/assignment"
 STATUS_TOPIC = "hive/status"
 VISIT_MAP_TOPIC = "hive/visit_map"
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -34,6 +38,7 @@ UPLOAD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityP
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 BROADCAST_QOS = LATCHED_QOS
 BROADCAST_READER_QOS = UPLOAD_QOS
+ASSIGNMENT_QOS = UPLOAD_QOS
 #: ``swarm/heartbeat``: only the latest beat of each shard matters (reliable, volatile, keep-last 10)
 HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)

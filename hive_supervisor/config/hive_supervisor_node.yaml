@@ -19,7 +19,8 @@ hive_supervisor_node:
                             # also the journal (journal.jsonl): a hive started again on the same out_dir resumes
     fresh: false            # start over in out_dir: its files are moved into out_dir/previous-<timestamp>/ (never deleted)
     key_file: ""            # the run's signing key (0600 file; the launcher passes DIR/run.key); "" = unsigned, docs/SECURITY.md
-    shard_loss_timeout: 5.0 # [s] a shard whose heartbeat stops this long while its upload is missing fails the sortie (0 = off)
+    shard_loss_timeout: 5.0 # [s] a shard whose heartbeat stops this long while its upload is missing is lost (0 = off)
+    on_shard_loss: fail     # a lost shard: fail the sortie naming it, or reassign its share to a live shard (same result)
     plots: true             # write trace.png and visits.png into out_dir
     experiment_id: ""       # "" = <scenario>-seed<seed>-<random>
     robots: 0               # overrides for tests (0 = the scenario's): N

@@ -14,7 +14,10 @@ For ``j = 1 .. beta`` the engine
    run log; then plans the next sortie, and after sortie ``beta`` is done.
 
 Failure paths: a sortie whose uploads are not all in by its deadline fails the
-experiment naming the missing shard(s); a stop request (test tear-down) fails it as
+experiment naming the missing shard(s); so does, sooner, a missing shard whose heartbeat
+stopped for ``shard_loss_timeout`` under the ``on_shard_loss`` policy ``fail`` (the
+default). Under ``reassign`` the engine instead hands the lost shard's share of that
+sortie to a live shard (see *Shard loss* below); a stop request (test tear-down) fails it as
 "stopped"; an interrupt (:meth:`Experiment.interrupt`: SIGINT, SIGTERM) ends it as
 ``interrupted`` with the signal's exit code (130, 143); an exception while planning
 fails it with the exception's text. In each case the engine publishes a ``failed``
@@ -36,8 +39,28 @@ broadcast, perhaps some uploads in) is broadcast again at the first :meth:`step`
 final results (parameters, uploads, metrics) are then identical to an uninterrupted
 run's; only wall times differ.
 
+**Shard loss** (``on_shard_loss="reassign"``). A share ``k`` of the open sortie whose
+upload is missing and whose shard -- and every shard it was already assigned to -- has
+been silent for ``shard_loss_timeout`` (since its last heartbeat; since the broadcast for
+one that never beat) is *lost*: the engine picks a live shard ``a``
+(:func:`bee_agent.assignment.choose_assignee`: of the shards heard within the timeout, the
+one with the fewest extra shares in this sortie, lowest index first), journals the
+assignment (``{"type": "assignment", "sortie", "share", "assigned_to"}``) and only then
+lets the collector accept share ``k`` from ``flown_by = a`` and sends the
+:class:`bee_agent.assignment.Assignment` (:meth:`Transport.send_assignment`). Shard ``a``
+flies share ``k`` from share ``k``'s own stream, so the upload, the sortie's total and
+the result are those of a healthy run. The sortie's deadline is moved to
+``sortie_timeout`` after the assignment (the assignee flies one share more). The share's
+own shard may still upload it (a restart that beats the assignment: the same visits, a
+duplicate for whichever comes second); from the next sortie on every shard flies its own
+share again, and a shard still dead is reassigned again once it has been silent for
+the timeout. A resumed engine restores the journaled assignments before it replays the
+uploads and sends those of the open sortie again after its broadcast, so it never
+assigns a share twice differently. No live shard left: the sortie fails as under ``fail``.
+
 A *transport* moves messages and nothing else; it has two methods (:class:`Transport`):
-``send_broadcast(broadcast)`` and ``publish_status(status)``. Uploads reach the engine
+``send_broadcast(broadcast)`` and ``publish_status(status)`` (and, for the ``reassign``
+policy, ``send_assignment(assignment)``). Uploads reach the engine
 through :meth:`Experiment.offer_upload` (from any thread), and time passes on the
 engine's ``clock``. The in-process loop (``pollinate.inprocess``: the micro model flies
 each broadcast at once) and the ROS 2 hive node (``hive_supervisor.node``: DDS) are
@@ -62,6 +85,7 @@ from typing import Protocol
 
 import numpy as np
 
+from bee_agent.assignment import Assignment, check_policy, choose_assignee
 from bee_agent.broadcast import Broadcast
 from bee_agent.checks import seed_value, swarm_size, timeout_seconds
 
@@ -111,6 +135,25 @@ class Transport(Protocol):
     def publish_status(self, status: Status) -> None:
         """Tell the world what the hive is doing."""
 
+    # send_assignment(assignment) -> None: deliver a bee_agent.assignment.Assignment to the
+    # shards (needed only by the ``reassign`` shard-loss policy)
+
+
+def check_shard_loss_settings(on_shard_loss: str, shard_loss_timeout, *, upload_period: float = 0.0) -> str:
+    """The policy if the combination can work, else ``ValueError`` naming the setting:
+    ``reassign`` needs a ``shard_loss_timeout`` > 0 (the heartbeat is how a loss is noticed)
+    and one upload per shard and sortie (``upload_period`` 0: a reassigned share is flown
+    whole, so batched partial uploads of a lost shard could not be completed by another)."""
+    check_policy(on_shard_loss)
+    if on_shard_loss == "reassign":
+        if shard_loss_timeout is None or not float(shard_loss_timeout) > 0:
+            raise ValueError("on_shard_loss: reassign needs shard_loss_timeout > 0 s (a lost shard is noticed by its "
+                             "heartbeat)")
+        if float(upload_period or 0.0) > 0:
+            raise ValueError(f"on_shard_loss: reassign cannot be combined with upload_period {upload_period:g} s > 0 "
+                             f"(batched uploads); use upload_period 0 or on_shard_loss fail")
+    return on_shard_loss
+
 
 @dataclass
 class SortieLogRow:
@@ -142,11 +185,16 @@ def params_from_record(m: dict) -> SortieParams:
 
 
 def upload_record(up) -> dict:
-    """An accepted upload as a journal entry (every field of :class:`bee_agent.upload.Upload`)."""
-    return {"type": "upload", "experiment_id": up.experiment_id, "sortie": int(up.sortie_index),
+    """An accepted upload as a journal entry (every field of :class:`bee_agent.upload.Upload`;
+    ``flown_by`` only when another shard than ``shard`` flew it, so ordinary records are
+    unchanged and older readers, which ignore unknown keys, read both)."""
+    rec = {"type": "upload", "experiment_id": up.experiment_id, "sortie": int(up.sortie_index),
             "shard": int(up.shard_index), "shard_count": int(up.shard_count), "robots_flown": int(up.robots_flown),
             "nx": int(up.nx), "ny": int(up.ny), "visits_per_cell": np.asarray(up.visits_per_cell, dtype=float),
             "simulated_time": float(up.simulated_time), "wall_time": float(up.wall_time)}
+    if up.flier != int(up.shard_index):
+        rec["flown_by"] = int(up.flier)
+    return rec
 
 
 def upload_from_record(r: dict) -> Upload:
@@ -154,7 +202,8 @@ def upload_from_record(r: dict) -> Upload:
     return Upload(experiment_id=str(r["experiment_id"]), sortie_index=int(r["sortie"]), shard_index=int(r["shard"]),
                   shard_count=int(r["shard_count"]), robots_flown=int(r["robots_flown"]), nx=int(r["nx"]),
                   ny=int(r["ny"]), visits_per_cell=np.asarray(r["visits_per_cell"], dtype=float),
-                  simulated_time=float(r.get("simulated_time", 0.0)), wall_time=float(r.get("wall_time", 0.0)))
+                  simulated_time=float(r.get("simulated_time", 0.0)), wall_time=float(r.get("wall_time", 0.0)),
+                  flown_by=None if r.get("flown_by") is None else int(r["flown_by"]))
 
 
 def describe_params(p) -> str:
@@ -202,6 +251,13 @@ class Experiment:
         (:meth:`note_heartbeat`) for this many seconds -- counted from its last beat or the
         sortie's broadcast, whichever is later -- fails the sortie at once, named (default
         None: only the sortie's deadline; shards that do not beat need None).
+    on_shard_loss : str
+        What a lost shard (above) does to the sortie: ``"fail"`` (default) fails it, named;
+        ``"reassign"`` flies its share on a live shard (module docstring; needs
+        ``shard_loss_timeout`` and a transport with ``send_assignment``).
+    upload_period : float
+        The broadcast's batched-upload period (0: one upload per shard and sortie); only
+        checked against ``on_shard_loss`` (:func:`check_shard_loss_settings`).
     journal : hive_supervisor.journal.Journal, optional
         Where every decision is written before it is acted on; a journal that already
         holds this experiment is resumed (see the module docstring).
@@ -210,7 +266,8 @@ class Experiment:
     def __init__(self, scenario, strategy, *, transport=None, experiment_id: str, shard_count: int = 1,
                  robots: int | None = None, seed: int = 0, sortie_timeout: float = 120.0,
                  clock=time.monotonic, logger=None, on_sortie=None, on_finish=None, journal=None,
-                 shard_loss_timeout: float | None = None):
+                 shard_loss_timeout: float | None = None, on_shard_loss: str = "fail",
+                 upload_period: float = 0.0):
         robots = robots if robots is not None else scenario.swarm.robots
         swarm_size(robots, shard_count)                     # limits, before anything is allocated
         seed_value(seed)
@@ -247,6 +304,10 @@ class Experiment:
         if shard_loss_timeout is not None and not (float(shard_loss_timeout) > 0):
             raise ValueError(f"shard_loss_timeout: must be > 0 s (or off), got {shard_loss_timeout}")
         self.shard_loss_timeout = None if shard_loss_timeout is None else float(shard_loss_timeout)
+        self.on_shard_loss = check_shard_loss_settings(on_shard_loss, self.shard_loss_timeout,
+                                                       upload_period=upload_period)
+        self.reassigned: list = []          # every assignment: {"sortie", "share", "assigned_to"}
+        self._journaled_assignments: dict = {}   # sortie -> [(share, assigned_to)] from the journal
         self._last_beat: dict = {}          # shard index -> engine clock of its last heartbeat
         self._broadcast_clock = None        # engine clock of the open sortie's broadcast
         self._t_broadcast = None
@@ -306,10 +367,11 @@ class Experiment:
                 self._last_beat[k] = self.clock() if now is None else now
 
     def lost_shards(self, now: float | None = None) -> list:
-        """Missing shards of the open sortie whose heartbeat stopped (see :meth:`note_heartbeat`)."""
+        """Missing shares of the open sortie whose shard's heartbeat stopped (see
+        :meth:`note_heartbeat`; under ``reassign``, and every shard they were assigned to)."""
         now = self.clock() if now is None else now
         with self.lock:
-            return self._silent(self.collector.missing_shards(), now)
+            return self._lost(self.collector.missing_shards(), now)
 
     def _silent(self, shards, now) -> list:
         """Those of ``shards`` silent for more than ``shard_loss_timeout`` s: since their last
@@ -318,6 +380,54 @@ class Experiment:
             return []
         return [k for k in shards
                 if now - max(self._last_beat.get(k, -math.inf), self._broadcast_clock) > self.shard_loss_timeout]
+
+    def _silent_for(self, k, now) -> float:
+        """Seconds shard ``k`` has been silent (lock held): under ``fail``, since its last beat
+        or the broadcast, whichever is later; under ``reassign``, since its last beat (a shard
+        dead since an earlier sortie is lost at once), or the broadcast when it never beat."""
+        beat = self._last_beat.get(k)
+        if self.on_shard_loss == "reassign" and beat is not None:
+            return now - beat
+        return now - max(-math.inf if beat is None else beat, self._broadcast_clock)
+
+    def _lost(self, missing, now) -> list:
+        """The missing shares of the open sortie whose shard, and every shard they were
+        assigned to, has been silent for more than ``shard_loss_timeout`` (lock held)."""
+        if self.shard_loss_timeout is None or self._broadcast_clock is None:
+            return []
+        if self.on_shard_loss == "fail":
+            return self._silent(missing, now)
+        return [k for k in missing
+                if all(self._silent_for(c, now) > self.shard_loss_timeout
+                       for c in {k} | self.collector.assignees(k))]
+
+    def _reassignment(self, j, lost, now):
+        """``[(share, assigned_to)]`` for the ``lost`` shares of sortie ``j`` (lock held), or
+        None when no shard is live: each to :func:`bee_agent.assignment.choose_assignee` of
+        the shards heard within ``shard_loss_timeout``, counting the shares already given."""
+        live = [k for k in range(self.shard_count)
+                if k not in lost and self._silent_for(k, now) <= self.shard_loss_timeout]
+        extra: dict = {}
+        for r in self.reassigned:
+            if r["sortie"] == j:
+                extra[r["assigned_to"]] = extra.get(r["assigned_to"], 0) + 1
+        plan = []
+        for share in lost:
+            to = choose_assignee(live, extra)
+            if to is None:
+                return None
+            extra[to] = extra.get(to, 0) + 1
+            plan.append((share, to))
+        return plan
+
+    def _assign(self, j, share, to, now) -> None:
+        """Journal the assignment, then let the collector accept it (lock held)."""
+        self._journal({"type": "assignment", "sortie": j, "share": int(share), "assigned_to": int(to)})
+        self.collector.assign(share, to)
+        self.reassigned.append({"sortie": j, "share": int(share), "assigned_to": int(to)})
+        self._deadline = max(self._deadline, now + self.sortie_timeout)
+        self.log.warning(f"sortie {j}: shard {share} of {self.shard_count} lost (no heartbeat for more than "
+                         f"{self.shard_loss_timeout:g} s); its share is flown by shard {to} (on_shard_loss reassign)")
 
     def note_rejection(self, field_name: str, reason: str) -> None:
         """Record a message refused before it reached :meth:`offer_upload` (a transport's own
@@ -437,18 +547,30 @@ class Experiment:
                     reason = (f"sortie {j}: timed out after {self.sortie_timeout:g} s waiting for upload(s) from "
                               f"shard(s) {', '.join(str(k) for k in missing)} of {self.shard_count} (received "
                               f"from {got if got else 'none'})")
-                elif self._silent(missing, now):
-                    lost = self._silent(missing, now)
+                elif self._lost(missing, now):
+                    lost = self._lost(missing, now)
                     reason = (f"sortie {j}: shard(s) {', '.join(str(k) for k in lost)} of {self.shard_count} lost: no "
                               f"heartbeat for more than {self.shard_loss_timeout:g} s (received uploads from "
                               f"{got if got else 'none'})")
+                    if self.on_shard_loss == "reassign":
+                        plan = self._reassignment(j, lost, now)
+                        if plan is not None:
+                            for share, to in plan:
+                                self._assign(j, share, to, now)
+                            assignments = plan
+                            reason = None
+                        else:
+                            reason += "; no live shard left to fly the share(s) (on_shard_loss reassign)"
                 else:
                     return False
             else:
                 uploads = self.collector.uploads()
                 total = self.collector.close_sortie()
                 reason = None
-        if reason is not None:
+        if missing and reason is None:           # reassigned: tell the swarm (outside the lock)
+            for share, to in assignments:
+                self.transport.send_assignment(Assignment(self.experiment_id, j, share, to, self.shard_count))
+        elif reason is not None:
             self._fail(reason, code=self._exit_on_stop() if self._stop.is_set() else EXIT_FAILED)
         else:
             self._record(j, total, uploads, now)
@@ -480,6 +602,10 @@ class Experiment:
         planned = {int(r["sortie"]): r for r in journal.of_type("planned")}
         self._journaled_broadcasts = {int(r["sortie"]) for r in journal.of_type("broadcast")}
         waited = {int(r["sortie"]): float(r.get("wait_s", 0.0)) for r in journal.of_type("recorded")}
+        assigned: dict = {}
+        for r in journal.of_type("assignment"):
+            assigned.setdefault(int(r["sortie"]), []).append((int(r["share"]), int(r["assigned_to"])))
+        self._journaled_assignments = assigned
         uploads: dict = {}
         for r in journal.of_type("upload"):
             uploads.setdefault(int(r["sortie"]), []).append(upload_from_record(r))
@@ -499,6 +625,9 @@ class Experiment:
             if j not in self._journaled_broadcasts:
                 break
             self.collector.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie)
+            for share, to in assigned.get(j, []):
+                self.collector.assign(share, to)
+                self.reassigned.append({"sortie": j, "share": share, "assigned_to": to})
             for up in uploads.get(j, []):
                 self.collector.offer(up)
             if not self.collector.complete:
@@ -562,6 +691,8 @@ class Experiment:
             self.phase = WAITING
             self.lock.notify_all()
         self.transport.send_broadcast(b)
+        for share, to in self._journaled_assignments.get(j, []):    # resumed: the same assignments again
+            self.transport.send_assignment(Assignment(self.experiment_id, j, share, to, self.shard_count))
         self._status("waiting", f"sortie {j} broadcast; waiting for {self.shard_count} shard(s)")
 
     def _close_sortie(self, j, total, uploads, wait_s):
@@ -573,7 +704,9 @@ class Experiment:
         row = SortieLogRow(sortie=j, params=st.records[j - 1].params.to_mapping(), visits=float(total.sum()),
                            metrics=entry["metrics_after"], plan_s=plan_s, wait_s=wait_s,
                            shards={str(k): {"robots": u.robots_flown, "visits": float(np.sum(u.visits_per_cell)),
-                                            "wall_time": u.wall_time} for k, u in sorted(uploads.items())})
+                                            "wall_time": u.wall_time,
+                                            **({"flown_by": u.flier} if u.flier != k else {})}
+                                   for k, u in sorted(uploads.items())})
         with self.lock:
             self.entries.append(entry)
             self.sortie_log.append(row)
@@ -647,7 +780,12 @@ class Experiment:
             "robots": self.robots, "sortie_duration": self.scenario.swarm.sortie_duration,
         }
         info.update(extra or {})
+        if self.on_shard_loss != "fail":          # (a fail-policy run log is unchanged)
+            info["on_shard_loss"] = self.on_shard_loss
+            info["shard_loss_timeout"] = self.shard_loss_timeout
         with self.lock:
+            if self.on_shard_loss != "fail":
+                info["reassigned"] = [dict(r, lost_shard=r["share"]) for r in self.reassigned]
             info["sorties"] = [r.as_dict() for r in self.sortie_log]
             info["uploads_rejected"] = [list(r) for r in self.rejections]
         info["wall_time"] = self.wall_time()

@@ -20,7 +20,11 @@ version it was written with) and ``"type"``:
   ``estimator_evaluations`` (the wind estimator's count after the plan, or null);
 * ``broadcast``: ``sortie`` j (written before the broadcast goes out);
 * ``upload``: one accepted shard upload, every field of
-  :class:`bee_agent.upload.Upload` (``visits_per_cell`` as a list);
+  :class:`bee_agent.upload.Upload` (``visits_per_cell`` as a list; ``flown_by`` only when
+  another shard than ``shard`` flew the share, so a reader without it reads the rest);
+* ``assignment`` (the ``reassign`` shard-loss policy): ``sortie`` j, ``share`` (the lost
+  shard's index), ``assigned_to`` (the live shard that flies it), written before the
+  assignment is acted on; a resumed engine restores and re-sends it, never choosing again;
 * ``recorded``: ``sortie`` j complete, ``wait_s`` (informational).
 
 Floats are written with Python's shortest round-trip repr, so a value read back is

@@ -9,7 +9,11 @@ whose sortie loop runs in a driver thread: broadcasts out on ``hive/sortie``, up
 ``done``, ``failed``). At the end it writes the result files and the run log
 (``ros_run.json``, ``sorties.tsv``) into ``out_dir`` and exits 0 (done) or 1 (a sortie
 timed out naming the missing shards, no layout, a planning error). It never learns the
-wind. Parameters: :data:`DEFAULTS` and :data:`RESUME_DEFAULTS`, documented in
+wind. With ``on_shard_loss:=reassign`` a shard lost mid-sortie (heartbeat silent for
+``shard_loss_timeout``) has its share flown by a live shard: the engine's assignment is
+published, signed, on ``hive/assignment`` (``bee_interfaces/ShareAssignment``; reliable,
+keep-all, transient-local) and that shard's upload of the share (``flown_by`` = itself)
+is accepted; ``ros_run.json`` lists the assignments under ``reassigned``. Parameters: :data:`DEFAULTS` and :data:`RESUME_DEFAULTS`, documented in
 ``config/hive_supervisor_node.yaml``.
 
 With an ``out_dir``, the engine journals every decision there (``journal.jsonl``,
@@ -37,15 +41,15 @@ from field_world.ros_runtime import (EXIT_CONFIG, EXIT_FAILED, SIGNAL_EXIT_CODES
                                      declare_parameters, run_node)
 from field_world.scenario import load_scenario
 from field_world.units import roundtrip_layout
-from field_world.topics import (BROADCAST_QOS, HEARTBEAT_QOS, HEARTBEAT_TOPIC, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC,
+from field_world.topics import (ASSIGNMENT_QOS, ASSIGNMENT_TOPIC, BROADCAST_QOS, HEARTBEAT_QOS, HEARTBEAT_TOPIC, SORTIE_TOPIC, STATUS_QOS, STATUS_TOPIC,
                                 UPLOAD_QOS, UPLOAD_TOPIC, VISIT_MAP_QOS, VISIT_MAP_TOPIC)
 
-from .experiment import Experiment, Status
+from .experiment import Experiment, Status, check_shard_loss_settings
 from .journal import open_journal
 from .parameters import DEFAULT_NODE_BUDGET, RESUME_SPECS, SPECS
 from .planning import strategy_from_settings
 from .results import write_experiment_files
-from .ros_convert import broadcast_to_msg, status_msg, upload_from_msg
+from .ros_convert import assignment_to_msg, broadcast_to_msg, status_msg, upload_from_msg
 from .uploads import DUPLICATE, UploadRejected
 
 
@@ -54,6 +58,7 @@ DEFAULTS = {
     "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0,
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "", "shard_loss_timeout": 5.0,
+    "on_shard_loss": "fail",
 }
 
 #: Resume parameters: ``fresh`` starts over in ``out_dir`` (old files moved aside, never deleted).
@@ -69,10 +74,12 @@ class HiveSupervisorNode(Node):
 
     def __init__(self, *, context=None, node_name: str = "hive_supervisor_node", parameter_overrides=None, **kw):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [], **kw)
-        from bee_interfaces.msg import HiveStatus, ShardHeartbeat, SortieBroadcast, VisitUpload
+        from bee_interfaces.msg import HiveStatus, ShardHeartbeat, ShareAssignment, SortieBroadcast, VisitUpload
 
         self.config = cfg = declare_parameters(self, DEFAULTS, SPECS)
         check_run_settings(cfg)           # documented maxima: ValueError naming the parameter (exit 2)
+        check_shard_loss_settings(cfg["on_shard_loss"], cfg["shard_loss_timeout"] or None,   # exit 2, one line
+                                  upload_period=cfg.get("upload_period", 0.0))
         scenario = load_scenario(cfg["scenario"])
         over = {k: cfg[k] for k in ("robots", "sortie_duration", "sorties") if cfg[k]}
         self.scenario = scenario.with_overrides(**over) if over else scenario
@@ -94,6 +101,7 @@ class HiveSupervisorNode(Node):
         self._closing = False
         self.broadcast_pub = self.create_publisher(SortieBroadcast, SORTIE_TOPIC, BROADCAST_QOS)
         self.status_pub = self.create_publisher(HiveStatus, STATUS_TOPIC, STATUS_QOS)
+        self.assignment_pub = self.create_publisher(ShareAssignment, ASSIGNMENT_TOPIC, ASSIGNMENT_QOS)
         from nav_msgs.msg import OccupancyGrid
         self.visit_map_pub = self.create_publisher(OccupancyGrid, VISIT_MAP_TOPIC, VISIT_MAP_QOS)
         self._last_status = None
@@ -117,6 +125,13 @@ class HiveSupervisorNode(Node):
             msg = broadcast_to_msg(broadcast, stamp=self.get_clock().now().to_msg())
             return sign_msg(msg, self.key) if self.key is not None else msg
         self._publish(self.broadcast_pub, make)
+
+    def send_assignment(self, assignment):
+        """Publish (signed) the engine's assignment of a lost shard's share to a live shard."""
+        def make():
+            msg = assignment_to_msg(assignment, stamp=self.get_clock().now().to_msg())
+            return sign_msg(msg, self.key) if self.key is not None else msg
+        self._publish(self.assignment_pub, make)
 
     def publish_status(self, status: Status):
         self._last_status = status
@@ -165,7 +180,8 @@ class HiveSupervisorNode(Node):
 
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
-        what = f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index})"
+        what = (f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index}"
+                + (f", flown by shard {up.flier}" if up.flier != up.shard_index else "") + ")")
         problem = signature_problem(msg, self.key) if self.key is not None else None
         if problem:                            # forged or foreign: changes nothing
             self.signature_rejections.append(("signature", problem))
@@ -205,7 +221,8 @@ class HiveSupervisorNode(Node):
             self.engine = Experiment(sc, strategy, transport=self, experiment_id=self.experiment_id,
                                      shard_count=cfg["shard_count"], seed=cfg["seed"],
                                      sortie_timeout=cfg["sortie_timeout"], logger=self.get_logger(),
-                                 shard_loss_timeout=cfg["shard_loss_timeout"] or None,
+                                     shard_loss_timeout=cfg["shard_loss_timeout"] or None,
+                                     on_shard_loss=cfg["on_shard_loss"], upload_period=cfg.get("upload_period", 0.0),
                                      on_finish=self._write_results, journal=self.journal)
         except ValueError as exc:          # a journal of another experiment in out_dir
             return self._end(str(exc), EXIT_CONFIG)

@@ -2,6 +2,7 @@
 default's, in :data:`hive_supervisor.node.DEFAULTS`), description with the unit, range.
 Every hive parameter is read-only (fixed for a run)."""
 
+from bee_agent.assignment import SHARD_LOSS_POLICIES
 from field_world.param_spec import ParamSpec
 
 #: Planner budget (macro evaluations per plan call) the node uses when ``budget`` is 0: sized so
@@ -34,6 +35,9 @@ SPECS = {
                                     "one) while its upload is missing fails the sortie at once, named [s] "
                                     "(0: wait for sortie_timeout; needed for shards with heartbeat_period 0)",
                                     range=(0.0, 86400.0)),
+    "on_shard_loss": ParamSpec("a lost shard (shard_loss_timeout): fail = the sortie fails naming it; reassign = a "
+                               "live shard flies its share from the lost shard's own stream (same result; needs "
+                               "shard_loss_timeout > 0)", choices=SHARD_LOSS_POLICIES),
     "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
 }
 

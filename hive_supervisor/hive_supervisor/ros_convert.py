@@ -50,7 +50,22 @@ def upload_from_msg(msg) -> Upload:
         shard_index=int(msg.shard_index), shard_count=int(msg.shard_count),
         robots_flown=int(msg.robots_flown), nx=int(msg.nx), ny=int(msg.ny),
         visits_per_cell=to_numpy(msg.visits_per_cell, np.float64),
-        simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time))
+        simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time), flown_by=int(msg.flown_by))
+
+
+def assignment_to_msg(a, *, stamp=None):
+    """A ``bee_interfaces/ShareAssignment`` carrying a :class:`bee_agent.assignment.Assignment`."""
+    from bee_interfaces.msg import ShareAssignment
+
+    msg = ShareAssignment()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.experiment_id = str(a.experiment_id)
+    msg.sortie_index = int(a.sortie_index)
+    msg.share_index = int(a.share_index)
+    msg.assigned_to = int(a.assigned_to)
+    msg.shard_count = int(a.shard_count)
+    return msg
 
 
 def status_msg(status, *, stamp=None):

@@ -20,7 +20,9 @@ stale (an earlier sortie) or not broadcast yet; ``shard_count`` differs from the
 hive's; ``shard_index`` out of range or a different upload for a shard that already
 uploaded; ``nx``/``ny`` differ from the layout; ``visits_per_cell`` of the wrong
 length, negative, NaN or infinite; ``robots_flown`` differs from the shard's share
-(when the collector knows the robot count).
+(when the collector knows the robot count); ``flown_by`` neither the share's own shard
+nor a shard the share was assigned to (:meth:`UploadCollector.assign`, the
+``reassign`` shard-loss policy).
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class _Sortie:
     index: int
     uploads: dict = field(default_factory=dict)   # shard_index -> Upload
     closed: bool = False
+    assignees: dict = field(default_factory=dict)  # share index -> shards it was assigned to (reassign)
 
 
 class UploadCollector:
@@ -107,6 +110,24 @@ class UploadCollector:
         self._current = _Sortie(j)
         self._sorties[j] = self._current
 
+    def assign(self, share_index: int, assigned_to: int, sortie_index: int | None = None) -> None:
+        """Let shard ``assigned_to`` upload share ``share_index`` of a sortie (default: the
+        current one) with ``flown_by = assigned_to`` (the share's own shard may still upload
+        it too). ``ValueError`` for an index outside ``0..K-1`` or a sortie never opened."""
+        j = self.sortie_index if sortie_index is None else int(sortie_index)
+        for name, v in (("share_index", share_index), ("assigned_to", assigned_to)):
+            if not 0 <= int(v) < self.shard_count:
+                raise ValueError(f"{name}: {v} outside 0..{self.shard_count - 1}")
+        if j not in self._sorties:
+            raise ValueError(f"sortie_index: sortie {j} was never opened")
+        self._sorties[j].assignees.setdefault(int(share_index), set()).add(int(assigned_to))
+
+    def assignees(self, share_index: int, sortie_index: int | None = None) -> set:
+        """Shards that share ``share_index`` of a sortie (default: the current one) was assigned to."""
+        j = self.sortie_index if sortie_index is None else int(sortie_index)
+        s = self._sorties.get(j)
+        return set() if s is None else set(s.assignees.get(int(share_index), ()))
+
     # ---------------------------------------------------------------------------------
     def validate(self, up: Upload) -> str | None:
         """Check ``up`` without storing it: ``None`` when it would be accepted,
@@ -133,6 +154,11 @@ class UploadCollector:
         sortie = self._sorties.get(j)
         if sortie is None:
             raise UploadRejected("sortie_index", f"sortie {j} was never broadcast by this hive")
+        flier = up.flier
+        if flier != k and flier not in sortie.assignees.get(k, ()):
+            who = sorted(sortie.assignees.get(k, ()))
+            raise UploadRejected("flown_by", f"shard {flier} was not assigned share {k} of sortie {j} (share {k} is "
+                                             f"flown by shard {k}" + (f" or {who}" if who else "") + ")")
         prev = sortie.uploads.get(k)
         if prev is not None and prev.same_content(up):
             return DUPLICATE
@@ -169,7 +195,7 @@ class UploadCollector:
         v.setflags(write=False)
         stored = Upload(up.experiment_id, int(up.sortie_index), int(up.shard_index), int(up.shard_count),
                         int(up.robots_flown), int(up.nx), int(up.ny), v, float(up.simulated_time),
-                        float(up.wall_time))
+                        float(up.wall_time), None if up.flier == int(up.shard_index) else up.flier)
         self._sorties[stored.sortie_index].uploads[stored.shard_index] = stored
         return ACCEPTED
 

@@ -8,7 +8,8 @@ Arguments (``ros2 launch pollinate experiment.launch.py --show-args``): ``scenar
 name or a scenario YAML path), ``shards`` (K), ``seed``, ``out_dir`` (where the hive writes its
 result files; empty = nowhere), ``wind_estimation`` (true/false), and the quick-run overrides
 ``robots`` (N), ``sortie_duration`` (t_s, s), ``sorties`` (beta), ``budget`` (macro evaluations
-per plan; 0 = each setting's default), ``key_file`` (the run's signing key: every broadcast and
+per plan; 0 = each setting's default), ``on_shard_loss`` (``fail`` | ``reassign``) and
+``shard_loss_timeout`` (s; the hive's parameters of the same names), ``key_file`` (the run's signing key: every broadcast and
 upload is signed, docs/SECURITY.md; default ``<out_dir>/run.key``, created when missing). Each node reads its parameter file from
 ``share/<pkg>/config``; the shards get the scenario's wind (the hive never sees it), named
 ``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them. field_world and
@@ -42,6 +43,10 @@ ARGUMENTS = [
     ("sortie_duration", "0.0", "override t_s in s (0 = the scenario's)"),
     ("sorties", "0", "override beta (0 = the scenario's)"),
     ("budget", "0", "macro evaluations per plan call (0 = the node's default)"),
+    ("on_shard_loss", "fail", "a lost shard: fail (the sortie fails naming it) or reassign (a live shard flies its "
+                              "share from the lost shard's own stream: the same result)"),
+    ("shard_loss_timeout", "5.0", "s of heartbeat silence after which a shard whose upload is missing is lost "
+                                  "(0 = wait for the sortie timeout; reassign needs > 0)"),
     ("key_file", "", "the run's signing key (default: <out_dir>/run.key, created when missing; "
                      "empty without out_dir = a key for this launch only, in a private temporary file)"),
 ]
@@ -76,6 +81,12 @@ def _bool(name, text):
     if t not in ("true", "false", "1", "0"):
         raise ValueError(f"argument {name}: expected true or false, got {text!r}")
     return t in ("true", "1")
+
+
+def _choice(name, text, choices):
+    if text not in choices:
+        raise ValueError(f"argument {name}: expected one of {', '.join(choices)}, got {text!r}")
+    return text
 
 
 def _key_file(given, out_dir):
@@ -116,7 +127,11 @@ def _nodes(context):
                    "out_dir": out_dir, "wind_estimation": _bool("wind_estimation", arg["wind_estimation"]),
                    "robots": _int("robots", arg["robots"]),
                    "sortie_duration": _float("sortie_duration", arg["sortie_duration"]),
-                   "sorties": _int("sorties", arg["sorties"]), "budget": _int("budget", arg["budget"])}
+                   "sorties": _int("sorties", arg["sorties"]), "budget": _int("budget", arg["budget"]),
+                   "shard_loss_timeout": _float("shard_loss_timeout", arg["shard_loss_timeout"]),
+                   "on_shard_loss": _choice("on_shard_loss", arg["on_shard_loss"], ("fail", "reassign"))}
+    if hive_params["on_shard_loss"] == "reassign" and not hive_params["shard_loss_timeout"] > 0:
+        raise ValueError("argument on_shard_loss: reassign needs shard_loss_timeout > 0")
     cwd = out_dir or None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)

@@ -6,7 +6,11 @@ The shard knows only what a real swarm would: the field layout (asked from
 field_world's ``field/get_layout`` service at start-up, never read from a scenario
 file), the broadcast parameters of each sortie, and its own environment (the wind,
 which the hive never sees). For every accepted broadcast it flies its share of the
-robots (:meth:`Shard.fly`) and publishes the upload.
+robots (:meth:`Shard.fly`) and publishes the upload. When the hive reassigns a lost
+shard's share to this one (``hive/assignment``, ``bee_interfaces/ShareAssignment``, signed;
+the hive's ``on_shard_loss:=reassign``), it flies that share after its own, from the lost
+share's own stream, and uploads it separately (``shard_index`` = the share, ``flown_by`` =
+this shard); an assignment that comes before its sortie's broadcast is held until then.
 
 Parameters (``swarm_sim/config/swarm_sim_node.yaml``; defaults = the built-in
 ``wind`` scenario):
@@ -29,7 +33,7 @@ Interfaces and QoS (see docs/ROS.md; names in :mod:`field_world.topics`): subscr
 starts late still receives the current sortie); publishes ``swarm/upload``
 (``VisitUpload``; reliable, keep-all, transient-local: never dropped) and ``~/poses``
 (``geometry_msgs/PoseArray``, m, reliable, volatile, keep-last 1); calls
-``field/get_layout``.
+``field/get_layout``; subscribes ``hive/assignment`` (reliable, keep-all, transient-local).
 
 Threading: a sortie runs in a worker thread (one at a time, in order), never in the
 executor, so the node keeps answering (parameter services, further broadcasts) while
@@ -45,16 +49,17 @@ import threading
 
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
+from bee_agent.assignment import AssignmentRejected
 from bee_agent.broadcast import FLY, BroadcastRejected
 from field_world.ros_runtime import EXIT_FAILED, Diagnostics, LayoutClient, declare_parameters, run_node
-from field_world.topics import (BROADCAST_READER_QOS, HEARTBEAT_QOS, HEARTBEAT_TOPIC, POSES_QOS, POSES_TOPIC,
+from field_world.topics import (ASSIGNMENT_QOS, ASSIGNMENT_TOPIC, BROADCAST_READER_QOS, HEARTBEAT_QOS, HEARTBEAT_TOPIC, POSES_QOS, POSES_TOPIC,
                                 SORTIE_TOPIC, UPLOAD_QOS, UPLOAD_TOPIC)
 
 from field_world.ros_convert import publishers_of, sign_msg, signature_problem
 from field_world.signing import load_key
 
 from .live_view import PoseSnapshots
-from .ros_convert import broadcast_from_msg, pose_array_msg, upload_to_msg
+from .ros_convert import assignment_from_msg, broadcast_from_msg, pose_array_msg, upload_to_msg
 from .parameters import SPECS
 from .shard import Shard, check_shard_settings
 
@@ -68,9 +73,10 @@ class SwarmSimNode(LifecycleNode):
 
     def __init__(self, *, context=None, node_name: str = "swarm_sim_node", parameter_overrides=None, **kw):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [], **kw)
-        from bee_interfaces.msg import ShardHeartbeat, SortieBroadcast, VisitUpload
+        from bee_interfaces.msg import ShardHeartbeat, ShareAssignment, SortieBroadcast, VisitUpload
 
         self._SortieBroadcast = SortieBroadcast
+        self._ShareAssignment = ShareAssignment
         self._ShardHeartbeat = ShardHeartbeat
         self.config = cfg = declare_parameters(self, DEFAULTS, SPECS)
         check_shard_settings(shard_index=cfg["shard_index"], shard_count=cfg["shard_count"],   # ValueError: exit 2
@@ -81,6 +87,7 @@ class SwarmSimNode(LifecycleNode):
         self.shard: Shard | None = None
         self.exit_code = None             # set to 1 when the layout never comes
         self.flown: list = []             # (sortie_index, visits) of every sortie uploaded, in order
+        self.flown_for: list = []         # (sortie_index, share, visits) of every reassigned share uploaded
         self.last_robots = 0              # robots flown in the last sortie
         self.rejected: list = []          # (field, reason) of every rejected broadcast
         self.ignored: list = []           # reasons of every ignored (duplicate/stale) broadcast
@@ -91,6 +98,7 @@ class SwarmSimNode(LifecycleNode):
         self._VisitUpload = VisitUpload
         self.active = False               # lifecycle state active: broadcasts are flown
         self._held = None                 # the last broadcast that came while inactive
+        self._held_assignments: list = []  # assignments that came while inactive
         self.layout_client = None
         self.poses_pub = None             # the live view's publisher (poses_rate > 0)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -121,6 +129,9 @@ class SwarmSimNode(LifecycleNode):
         held, self._held = self._held, None
         if held is not None:
             self._on_broadcast(held)
+        held_a, self._held_assignments = self._held_assignments, []
+        for msg in held_a:
+            self._on_assignment(msg)
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state):
@@ -168,6 +179,7 @@ class SwarmSimNode(LifecycleNode):
         self.shard = Shard(layout, shard_index=self.shard_index, shard_count=self.shard_count, wind=self.wind,
                            backend=cfg["backend"], boundary=cfg["boundary"], experiment_id=cfg["experiment_id"])
         self.create_subscription(self._SortieBroadcast, SORTIE_TOPIC, self._on_broadcast, BROADCAST_READER_QOS)
+        self.create_subscription(self._ShareAssignment, ASSIGNMENT_TOPIC, self._on_assignment, ASSIGNMENT_QOS)
         self.get_logger().info(f"layout: {layout.nx} x {layout.ny} cells, Q={layout.num_rows}; listening on "
                                f"{SORTIE_TOPIC}")
         self._worker.submit(self._run_logged, self.shard.warm_up, "micro-model warm-up")
@@ -201,17 +213,56 @@ class SwarmSimNode(LifecycleNode):
                                f"{self.shard.share(b.robot_count)} of {b.robot_count} robots for "
                                f"{b.sortie_duration} s ({detail!r})")
         self._worker.submit(self._fly, b, detail)
+        for share in self.shard.take_held():           # assignments that came before this broadcast
+            self._submit_share(b, detail, share)
 
-    def _fly(self, b, params):
-        """Worker thread: fly the shard's robots and publish the upload."""
+    def _on_assignment(self, msg):
+        """The hive hands a lost shard's share to a shard: fly it (after the own share) when it is ours."""
+        if self.shard is None:
+            return
+        if not self.active:
+            self._held_assignments.append(msg)
+            return
+        if self.key is not None:
+            problem = signature_problem(msg, self.key)
+            if problem:
+                self.rejected.append(("signature", problem))
+                return self.get_logger().warning(
+                    f"rejected assignment (sortie {msg.sortie_index}, share {msg.share_index}): signature: {problem}; "
+                    f"publishers on {ASSIGNMENT_TOPIC}: {publishers_of(self, ASSIGNMENT_TOPIC)}")
+        a = assignment_from_msg(msg)
         try:
-            up = self.shard.fly(b, params, self._live_view(b))
+            verdict, detail = self.shard.decide_assignment(a)
+        except AssignmentRejected as exc:
+            self.rejected.append((exc.field, exc.reason))
+            return self.get_logger().warning(f"rejected assignment (sortie {a.sortie_index}, share {a.share_index}): "
+                                             f"{exc.field}: {exc.reason}")
+        if verdict == FLY:
+            self._submit_share(self.shard.tracker.last, self.shard.last_params, detail)
+        elif a.assigned_to == self.shard_index:
+            self.get_logger().info(f"assignment of share {a.share_index} of sortie {a.sortie_index}: {detail}")
+
+    def _submit_share(self, b, params, share):
+        with self._lock:
+            self._pending += 1
+        self.get_logger().warning(f"sortie {b.sortie_index}: flying shard {share}'s share too (reassigned by the hive)")
+        self._worker.submit(self._fly, b, params, share)
+
+    def _fly(self, b, params, share=None):
+        """Worker thread: fly the shard's robots (or the reassigned ``share``) and publish the upload."""
+        try:
+            up = self.shard.fly(b, params, self._live_view(b) if share is None else None, share_index=share)
             out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
             self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
             self.last_robots = up.robots_flown
-            self.flown.append((b.sortie_index, up.visits_per_cell))
+            if share is None:
+                self.flown.append((b.sortie_index, up.visits_per_cell))
+            else:
+                self.flown_for.append((b.sortie_index, share, up.visits_per_cell))
             self.get_logger().info(f"sortie {b.sortie_index}: uploaded {up.visits_per_cell.sum():.0f} visits of "
-                                   f"{up.robots_flown} robots ({up.wall_time:.2f} s)")
+                                   f"{up.robots_flown} robots" + (f" (share {share}, flown for the lost shard)"
+                                                                  if share is not None else "")
+                                   + f" ({up.wall_time:.2f} s)")
         except Exception as exc:  # keep the node alive; the hive times out and names this shard
             self.get_logger().error(f"sortie {b.sortie_index} failed: {type(exc).__name__}: {exc}")
         finally:

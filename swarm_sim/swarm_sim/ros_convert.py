@@ -12,6 +12,7 @@ import numpy as np
 
 from field_world.ros_convert import f64_array, to_numpy
 
+from bee_agent.assignment import Assignment
 from bee_agent.broadcast import Broadcast
 from bee_agent.upload import Upload
 from bee_agent.wire import broadcast_from_wire
@@ -46,7 +47,15 @@ def upload_to_msg(up: Upload, *, stamp=None):
     msg.visits_per_cell = f64_array(up.visits_per_cell)
     msg.simulated_time = float(up.simulated_time)
     msg.wall_time = float(up.wall_time)
+    msg.flown_by = int(up.flier)
     return msg
+
+
+def assignment_from_msg(msg) -> Assignment:
+    """The :class:`bee_agent.assignment.Assignment` of a ``ShareAssignment`` message (not validated)."""
+    return Assignment(experiment_id=str(msg.experiment_id), sortie_index=int(msg.sortie_index),
+                      share_index=int(msg.share_index), assigned_to=int(msg.assigned_to),
+                      shard_count=int(msg.shard_count))
 
 
 def pose_array_msg(x_m, y_m, *, frame_id: str, stamp=None):

@@ -10,6 +10,14 @@ model (eq. 2, :class:`swarm_sim.micro.MicroModel`) from the random stream
 ``(seed, sortie_index, run 0, shard k)`` and returns the upload
 (:class:`bee_agent.upload.Upload`).
 
+Shard loss (the hive's ``on_shard_loss`` ``reassign``): :meth:`Shard.decide_assignment`
+says what to do with a :class:`bee_agent.assignment.Assignment` -- fly share ``k`` of the
+sortie it flies now (``("fly", k)``), hold it until that sortie's broadcast arrives
+(``("hold", reason)``: :meth:`Shard.take_held` hands it over then), or ignore it (another
+shard's, already flown, stale). ``Shard.fly(..., share_index=k)`` flies share ``k`` from
+share ``k``'s own stream ``(seed, sortie_index, run 0, shard k)`` and returns the upload
+with ``shard_index = k``, ``flown_by`` = this shard: bit-identical to shard ``k``'s.
+
 ``swarm_sim_node`` wraps one shard for DDS; ``pollinate.inprocess`` runs ``K`` of them
 in one process. Both fly a sortie identically.
 """
@@ -18,7 +26,8 @@ from __future__ import annotations
 
 import time
 
-from bee_agent.broadcast import BroadcastTracker
+from bee_agent.assignment import AssignmentRejected, check_assignment
+from bee_agent.broadcast import FLY, IGNORE, BroadcastTracker
 from bee_agent.params import SortieParams
 from bee_agent.shares import shard_share
 from bee_agent.upload import Upload
@@ -53,6 +62,9 @@ class Shard:
         self.tracker = BroadcastTracker(layout, shard_index=shard_index, shard_count=shard_count,
                                         experiment_id=experiment_id)
         self._models: dict = {}
+        self._params = None                # the validated parameters of the sortie flown last
+        self._held: set = set()            # (experiment_id, sortie, share) assigned before its broadcast came
+        self._assigned: set = set()        # (sortie, share) extra shares accepted to fly
 
     def share(self, robot_count: int) -> int:
         """Robots this shard flies of a swarm of ``robot_count``."""
@@ -62,7 +74,50 @@ class Shard:
         """``("fly", params)`` for a new sortie to fly, ``("ignore", reason)`` for a duplicate
         or stale one; raises :class:`bee_agent.broadcast.BroadcastRejected` (naming the field)
         for an invalid or foreign one. State changes only on ``"fly"``."""
-        return self.tracker.decide(broadcast)
+        verdict, detail = self.tracker.decide(broadcast)
+        if verdict == FLY:
+            self._params = detail
+        return verdict, detail
+
+    def decide_assignment(self, a):
+        """What to do with assignment ``a`` (see the module docstring): ``("fly", share)`` when
+        this shard is to fly share ``a.share_index`` of the sortie it flew last (then fly it
+        with ``fly(self.tracker.last, params, share_index=share)``), ``("hold", reason)`` when
+        that sortie's broadcast has not come yet, ``("ignore", reason)`` for another shard's,
+        a repeated or a stale one. Raises :class:`bee_agent.assignment.AssignmentRejected`
+        naming the field for an invalid or foreign one; changes state only on fly/hold."""
+        check_assignment(a, self.shard_count)
+        if int(a.assigned_to) != self.shard_index:
+            return IGNORE, f"assigned_to: share {a.share_index} of sortie {a.sortie_index} goes to shard {a.assigned_to}"
+        t = self.tracker
+        if t.experiment_id and a.experiment_id != t.experiment_id:
+            raise AssignmentRejected("experiment_id", f"{a.experiment_id!r} is not the followed experiment "
+                                                      f"{t.experiment_id!r}")
+        j, k = int(a.sortie_index), int(a.share_index)
+        if (j, k) in self._assigned:
+            return IGNORE, f"sortie_index: share {k} of sortie {j} already flown here (duplicate)"
+        if j < t.last_sortie or (j == t.last_sortie and t.last is None):
+            return IGNORE, f"sortie_index: stale assignment of sortie {j} (last flown {t.last_sortie})"
+        if j > t.last_sortie:
+            self._held.add((a.experiment_id, j, k))
+            return "hold", f"share {k} of sortie {j}: held until sortie {j}'s broadcast arrives"
+        self._assigned.add((j, k))
+        return FLY, k
+
+    def take_held(self) -> list:
+        """The shares assigned to this shard for the sortie it flew last, which came before
+        that sortie's broadcast (each handed over once, in share order); drops older ones."""
+        t = self.tracker
+        ready = sorted(k for e, j, k in self._held if j == t.last_sortie and e == t.experiment_id
+                       and (j, k) not in self._assigned)
+        self._held = {h for h in self._held if h[1] > t.last_sortie}
+        self._assigned.update((t.last_sortie, k) for k in ready)
+        return ready
+
+    @property
+    def last_params(self):
+        """The validated parameters of the sortie flown last (None before the first)."""
+        return self._params
 
     def model(self, broadcast) -> MicroModel:
         """The micro model for the broadcast's ``k_fly``, ``t_s`` and ``dt`` (kept while they stay)."""
@@ -74,19 +129,24 @@ class Shard:
             self._models = {key: model}
         return model
 
-    def fly(self, broadcast, params, progress=None) -> Upload:
-        """Simulate this shard's robots for ``broadcast`` (with its validated ``params``);
-        ``progress``: the live-view hook of :meth:`MicroModel.simulate` (changes no result)."""
+    def fly(self, broadcast, params, progress=None, share_index: int | None = None) -> Upload:
+        """Simulate share ``share_index`` (default: this shard's own) of the robots for
+        ``broadcast`` (with its validated ``params``) from that share's own stream; the upload
+        has ``shard_index`` = the share and ``flown_by`` = this shard. ``progress``: the
+        live-view hook of :meth:`MicroModel.simulate` (changes no result)."""
+        share = self.shard_index if share_index is None else int(share_index)
+        if not 0 <= share < self.shard_count:
+            raise ValueError(f"share_index: {share} outside 0..{self.shard_count - 1}")
         t0 = time.monotonic()
         model = self.model(broadcast)
         visits = model.run_sortie(params, broadcast.robot_count, seed=broadcast.seed,
-                                  sortie_index=broadcast.sortie_index, run_index=0, shard_index=self.shard_index,
+                                  sortie_index=broadcast.sortie_index, run_index=0, shard_index=share,
                                   shard_count=self.shard_count, progress=progress)
         return Upload(experiment_id=broadcast.experiment_id, sortie_index=int(broadcast.sortie_index),
-                      shard_index=self.shard_index, shard_count=self.shard_count,
-                      robots_flown=self.share(broadcast.robot_count), nx=self.layout.nx, ny=self.layout.ny,
-                      visits_per_cell=visits, simulated_time=model.steps * model.dt,
-                      wall_time=time.monotonic() - t0)
+                      shard_index=share, shard_count=self.shard_count,
+                      robots_flown=shard_share(broadcast.robot_count, share, self.shard_count), nx=self.layout.nx,
+                      ny=self.layout.ny, visits_per_cell=visits, simulated_time=model.steps * model.dt,
+                      wall_time=time.monotonic() - t0, flown_by=self.shard_index)
 
     def warm_up(self) -> None:
         """Load/compile the micro model's kernels (a one-robot, one-step sortie) before the

@@ -251,7 +251,10 @@ class SwarmSimNode(LifecycleNode):
     def _fly(self, b, params, share=None):
         """Worker thread: fly the shard's robots (or the reassigned ``share``) and publish the upload."""
         try:
-            up = self.shard.fly(b, params, self._live_view(b) if share is None else None, share_index=share)
+            if share is None:
+                up = self.shard.fly(b, params, self._live_view(b))
+            else:                                   # another shard's share: its own stream, no live view
+                up = self.shard.fly(b, params, None, share_index=share)
             out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
             self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
             self.last_robots = up.robots_flown

@@ -146,9 +146,13 @@ def _node_env():
     ("sortie_timeout:=nan", "sortie_timeout"),
     ("robots:=10000000000", "robots"),
     ("budget:=1000000000000", "budget"),
+    ("on_shard_loss:=bogus", "on_shard_loss: expected one of fail, reassign"),
+    (["on_shard_loss:=reassign", "shard_loss_timeout:=0.0"], "on_shard_loss: reassign needs shard_loss_timeout > 0"),
 ])
 def test_bad_hive_parameters(param, needle):
-    proc, took = _run([os.path.join(VENV_BIN, "hive_supervisor_node"), "--ros-args", "-p", param], env=_node_env())
+    params = [param] if isinstance(param, str) else param
+    proc, took = _run([os.path.join(VENV_BIN, "hive_supervisor_node"), "--ros-args",
+                       *[a for p in params for a in ("-p", p)]], env=_node_env())
     line = _assert_one_line_exit_2(proc, took, needle)
     assert line.startswith("hive_supervisor_node: ")
 

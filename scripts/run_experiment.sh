@@ -58,7 +58,7 @@ KEY_FILE=""
 VIA=auto
 ON_SHARD_LOSS=fail
 
-usage() { sed -n '2,44p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,43p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { printf 'run_experiment: %s\n' "$*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
 # Option values are checked here, so that nothing but a plain number or word reaches a node's

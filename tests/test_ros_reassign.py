@@ -20,7 +20,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.system]
 
 SEED = 11
 BUDGET = 60
-LOSS = 1.0
+LOSS = 2.0           # s; shard 0 beats every 0.5 s, in the same executor
 
 
 def reference(tmp_path, shards=2):

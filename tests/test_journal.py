@@ -92,12 +92,12 @@ def test_a_complete_journal_plans_and_flies_nothing(ros_small, reference, tmp_pa
     calls = counting(strat)
     import swarm_sim.shard as shard_mod
     flown = []
-    real_fly = shard_mod.Shard.fly
-    shard_mod.Shard.fly = lambda self, b, p: flown.append(b.sortie_index) or real_fly(self, b, p)
+    real_fly = shard_mod.Shard.fly_batches
+    shard_mod.Shard.fly_batches = lambda self, b, p, **kw: flown.append(b.sortie_index) or real_fly(self, b, p, **kw)
     try:
         rec = run_closed_loop_in_process(ros_small, strat, seed=SEED, shard_count=2, journal_dir=str(tmp_path))
     finally:
-        shard_mod.Shard.fly = real_fly
+        shard_mod.Shard.fly_batches = real_fly
     assert calls == [] and flown == []
     assert comparable(rec) == ref
 

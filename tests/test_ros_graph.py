@@ -17,7 +17,8 @@ SEED = 11
 BUDGET = 60
 
 
-def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", signed=True, **hive_params):
+def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", signed=True, scenario=SMALL,
+               **hive_params):
     """field_world, ``shards`` shards and (``hive``) the hive in one executor; with ``signed``
     (the default, as the launcher runs them) every node gets the same new key file."""
     import rclpy.executors
@@ -35,14 +36,14 @@ def make_graph(ctx, tmp_path, *, shards=2, hive=True, swarm_backend="auto", sign
     from hive_supervisor.node import HiveSupervisorNode
     from swarm_sim.node import SwarmSimNode
 
-    nodes = {"field": FieldWorldNode(context=ctx, parameter_overrides=[Parameter("scenario", value=SMALL)])}
+    nodes = {"field": FieldWorldNode(context=ctx, parameter_overrides=[Parameter("scenario", value=scenario)])}
     for k in range(shards):
         nodes[f"swarm_{k}"] = SwarmSimNode(context=ctx, node_name=f"swarm_sim_{k}", parameter_overrides=[
             Parameter("shard_index", value=k), Parameter("shard_count", value=shards),
             Parameter("wind_x", value=1.0), Parameter("wind_y", value=-2.0),
             Parameter("backend", value=swarm_backend), Parameter("key_file", value=key_file)])
     if hive:
-        params = dict(scenario=SMALL, shard_count=shards, budget=BUDGET, seed=SEED, out_dir=str(tmp_path / "out"),
+        params = dict(scenario=scenario, shard_count=shards, budget=BUDGET, seed=SEED, out_dir=str(tmp_path / "out"),
                       sortie_timeout=30.0, key_file=key_file)
         params.update(hive_params)
         nodes["hive"] = HiveSupervisorNode(context=ctx, parameter_overrides=[

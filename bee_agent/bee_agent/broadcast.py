@@ -14,7 +14,14 @@ against the field layout the shard got from field_world and raises
   number of time steps; ``k_fly > 0`` with ``k_fly * time_step <= 1``;
 * ``sortie_count >= 1`` and ``1 <= sortie_index <= sortie_count``;
 * ``shard_count`` equal to the shard's own (and ``shard_index`` of the shard inside it);
-* ``experiment_id`` non-empty and, when the shard is bound to one, equal to it.
+* ``experiment_id`` non-empty and, when the shard is bound to one, equal to it;
+* ``upload_period`` ``0`` or a whole number of time steps (:func:`bee_agent.checks.upload_period_value`);
+* with ``battery``: ``battery_capacity_mean``, ``battery_drain_flying``, ``battery_return_speed``
+  > 0, the other ``battery_*`` >= 0, all finite.
+
+The battery (:class:`field_world.scenario.BatterySpec`, or None) and ``upload_period`` are the
+issue-12 fields: the hive sends its scenario's battery so that the shards' robots return on
+low energy, and the batch period of the shards' uploads.
 
 :class:`BroadcastTracker` decides what a shard does with each valid broadcast: it
 follows one experiment (the configured id, or the first one it sees) and flies each
@@ -30,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .checks import (MAX_SORTIES, MAX_STEPS_PER_SORTIE, InvalidValue, finite_array, finite_number, seed_value,
-                     swarm_size)
+                     swarm_size, upload_period_value)
 from .params import ParamsError, SortieParams
 
 FLY = "fly"
@@ -64,16 +71,19 @@ class Broadcast:
     beacon_y: float
     switch_row: int
     seed: int
+    battery: object = None            # field_world.scenario.BatterySpec or None (issue 12)
+    upload_period: float = 0.0        # s of simulated time between batched uploads; 0 = one upload
 
     @classmethod
     def from_params(cls, params: SortieParams, *, experiment_id: str, sortie_index: int, sortie_count: int,
                     robot_count: int, shard_count: int, sortie_duration: float, time_step: float,
-                    k_fly: float, seed: int) -> "Broadcast":
+                    k_fly: float, seed: int, battery=None, upload_period: float = 0.0) -> "Broadcast":
         """The broadcast the hive sends for ``params`` (hive side)."""
         return cls(str(experiment_id), int(sortie_index), int(sortie_count), int(robot_count), int(shard_count),
                    float(sortie_duration), float(time_step), float(k_fly), float(params.speed),
                    float(params.diffusion), np.array(params.hover_rate_per_row, dtype=float),
-                   float(params.beacon_x), float(params.beacon_y), int(params.switch_row), int(seed))
+                   float(params.beacon_x), float(params.beacon_y), int(params.switch_row), int(seed),
+                   battery, float(upload_period))
 
     def params(self) -> SortieParams:
         """The motion parameters as :class:`SortieParams` (assumes a validated broadcast)."""
@@ -149,12 +159,29 @@ def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, 
     if not 1 <= int(b.switch_row) <= q:
         raise BroadcastRejected("switch_row", f"r_v={b.switch_row} outside 1..{q} (the rows)")
     seed_value(b.seed, "seed", error=BroadcastRejected)
+    upload_period_value(b.upload_period, dt, error=BroadcastRejected)
+    if b.battery is not None:
+        validate_battery(b.battery)
     try:
         params = b.params()
         params.check(num_rows=q, dt=dt)
     except ParamsError as exc:   # pragma: no cover - the checks above come first
         raise BroadcastRejected("hover_rate_per_row", str(exc)) from None
     return params
+
+
+#: BatterySpec attribute -> message field, and whether it must be > 0 (else >= 0).
+BATTERY_FIELDS = (("capacity_mean", "battery_capacity_mean", True), ("capacity_sd", "battery_capacity_sd", False),
+                  ("capacity_min", "battery_capacity_min", False), ("drain_flying", "battery_drain_flying", True),
+                  ("drain_hovering", "battery_drain_hovering", False),
+                  ("return_speed", "battery_return_speed", True), ("margin", "battery_margin", False))
+
+
+def validate_battery(battery) -> None:
+    """A broadcast's battery: every ``battery_*`` finite, capacity mean, flying drain and return
+    speed > 0, the rest >= 0 (:class:`BroadcastRejected` naming the message field)."""
+    for attr, name, positive in BATTERY_FIELDS:
+        _finite(getattr(battery, attr), name, positive=positive, nonneg=not positive)
 
 
 class BroadcastTracker:

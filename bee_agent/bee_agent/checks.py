@@ -164,9 +164,55 @@ def budget_value(value, name: str = "budget", *, error=InvalidValue) -> int:
     return whole_number(value, name, minimum=1, maximum=MAX_BUDGET, error=error)
 
 
+def upload_period_value(value, dt: float | None = None, name: str = "upload_period", *,
+                        error=InvalidValue) -> float:
+    """Batched uploads (issue 12): the simulated time between two batches of a shard, s.
+    ``0`` = one upload at the end of the sortie (today's behaviour); else finite, > 0, at most
+    :data:`MAX_TIMEOUT` and -- when the time step ``dt`` is given -- a whole number of time
+    steps (batches fall on step boundaries)."""
+    x = finite_number(value, name, nonneg=True, error=error)
+    if x == 0:
+        return 0.0
+    if x > MAX_TIMEOUT:
+        raise error(name, f"must be <= {MAX_TIMEOUT:g} s, got {value!r}")
+    if dt is not None:
+        steps = round(x / float(dt))
+        if steps < 1 or abs(steps * float(dt) - x) > 1e-9 * x:
+            raise error(name, f"{x:g} s is not a whole number (>= 1) of time steps dt = {float(dt):g} s")
+    return x
+
+
+def upload_period_steps(upload_period: float, dt: float) -> int:
+    """Time steps between two batches (0: one upload at the end); see :func:`upload_period_value`."""
+    return 0 if not upload_period else int(round(float(upload_period) / float(dt)))
+
+
+def landed_fraction_value(value, name: str = "plan_at_landed_fraction", *, error=InvalidValue) -> float:
+    """The closed loop's planning cut (issue 12): plan sortie j+1 once this fraction of the swarm
+    has landed; ``0 < f <= 1`` (1 = wait for every shard's final upload, today's behaviour)."""
+    x = finite_number(value, name, error=error)
+    if not 0 < x <= 1:
+        raise error(name, f"must be in (0, 1], got {value!r}")
+    return x
+
+
+def plan_deadline_value(value, name: str = "plan_deadline", *, error=InvalidValue) -> float | None:
+    """Wall-clock seconds after a broadcast at which the hive plans the next sortie from the
+    batches received so far; ``0`` or None = no deadline (DDS only; see docs/ROS.md)."""
+    if value is None:
+        return None
+    x = finite_number(value, name, nonneg=True, error=error)
+    if x == 0:
+        return None
+    if x > MAX_TIMEOUT:
+        raise error(name, f"must be <= {MAX_TIMEOUT:g} s, got {value!r}")
+    return x
+
+
 def check_run_settings(settings: dict, *, error=InvalidValue) -> None:
     """The hive node's numeric parameters (``seed``, ``robots`` (0 = the scenario's),
-    ``shard_count``, ``sortie_timeout``, ``layout_timeout``, ``budget`` (0 = the default))
+    ``shard_count``, ``sortie_timeout``, ``layout_timeout``, ``budget`` (0 = the default), and
+    when present ``upload_period``, ``plan_at_landed_fraction``, ``plan_deadline``)
     against the maxima above, as ``pollinate`` checks its options; ``error`` names the
     parameter."""
     seed_value(settings["seed"], "seed", error=error)
@@ -176,3 +222,9 @@ def check_run_settings(settings: dict, *, error=InvalidValue) -> None:
         timeout_seconds(settings[name], name, error=error)
     if settings["budget"]:
         budget_value(settings["budget"], "budget", error=error)
+    if "upload_period" in settings:
+        upload_period_value(settings["upload_period"], error=error)
+    if "plan_at_landed_fraction" in settings:
+        landed_fraction_value(settings["plan_at_landed_fraction"], error=error)
+    if "plan_deadline" in settings:
+        plan_deadline_value(settings["plan_deadline"], error=error)

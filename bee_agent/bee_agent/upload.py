@@ -5,6 +5,12 @@ field names): the per-cell visit counts recorded by the robots of one share
 (:mod:`bee_agent.shares`) during sortie ``sortie_index`` of experiment
 ``experiment_id``. The simulator shards build it, the hive validates and sums it
 (``hive_supervisor.uploads``); the in-process loop passes it without a message.
+
+Batched uploads (issue 12, ``SortieBroadcast.upload_period > 0``): a shard then sends
+several uploads per sortie, ``batch_index`` 0, 1, ... in order, the last with ``final``;
+batch ``b`` carries the visits of the robots that landed since batch ``b - 1`` (the final
+batch: every visit not sent yet) and ``robots_landed``, the share's robots landed so far
+(cumulative). A shard that uploads once sends batch 0 with ``final`` (the defaults).
 """
 
 from __future__ import annotations
@@ -29,6 +35,9 @@ class Upload:
     visits_per_cell: np.ndarray
     simulated_time: float = 0.0
     wall_time: float = 0.0
+    robots_landed: int = 0
+    batch_index: int = 0
+    final: bool = True
 
     def same_content(self, other: "Upload") -> bool:
         """True when both carry the same data (the timing fields ignored: a resend of the
@@ -36,4 +45,6 @@ class Upload:
         return (self.experiment_id == other.experiment_id and self.sortie_index == other.sortie_index
                 and self.shard_index == other.shard_index and self.shard_count == other.shard_count
                 and self.robots_flown == other.robots_flown and self.nx == other.nx and self.ny == other.ny
+                and self.robots_landed == other.robots_landed and self.batch_index == other.batch_index
+                and bool(self.final) == bool(other.final)
                 and np.array_equal(self.visits_per_cell, other.visits_per_cell))

@@ -20,16 +20,29 @@ from field_world.units import ft2_to_m2, ft_to_m, m2_to_ft2, m_to_ft
 from .broadcast import Broadcast
 
 
+def battery_to_wire(battery):
+    """A :class:`field_world.scenario.BatterySpec` (ft/s) with its return speed in m/s (None stays None);
+    the energies, drains and margin are seconds and stay as they are."""
+    return None if battery is None else dataclasses.replace(battery, return_speed=ft_to_m(battery.return_speed))
+
+
+def battery_from_wire(battery):
+    """Inverse of :func:`battery_to_wire`."""
+    return None if battery is None else dataclasses.replace(battery, return_speed=m_to_ft(battery.return_speed))
+
+
 def broadcast_to_wire(b: Broadcast) -> Broadcast:
-    """``b`` (ft) with its speed in m/s, diffusion in m^2/s and beacon in m."""
+    """``b`` (ft) with its speed in m/s, diffusion in m^2/s, beacon in m and battery return speed in m/s."""
     return dataclasses.replace(b, speed=ft_to_m(b.speed), diffusion=ft2_to_m2(b.diffusion),
-                               beacon_x=ft_to_m(b.beacon_x), beacon_y=ft_to_m(b.beacon_y))
+                               beacon_x=ft_to_m(b.beacon_x), beacon_y=ft_to_m(b.beacon_y),
+                               battery=battery_to_wire(b.battery))
 
 
 def broadcast_from_wire(w: Broadcast) -> Broadcast:
     """Inverse of :func:`broadcast_to_wire`: a broadcast read off the wire (SI) in ft."""
     return dataclasses.replace(w, speed=m_to_ft(w.speed), diffusion=m2_to_ft2(w.diffusion),
-                               beacon_x=m_to_ft(w.beacon_x), beacon_y=m_to_ft(w.beacon_y))
+                               beacon_x=m_to_ft(w.beacon_x), beacon_y=m_to_ft(w.beacon_y),
+                               battery=battery_from_wire(w.battery))
 
 
 def roundtrip_broadcast(b: Broadcast) -> Broadcast:

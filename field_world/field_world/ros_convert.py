@@ -246,3 +246,31 @@ def publishers_of(node, topic: str) -> str:
         return "unknown"
     return ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name} [{bytes(i.endpoint_gid[:12]).hex()}]"
                      for i in infos) or "none"
+
+
+# ------------------------------------------------------------------------------------
+# the broadcast's battery (issue 12): BatterySpec <-> SortieBroadcast.battery, battery_*
+# ------------------------------------------------------------------------------------
+#: :class:`field_world.scenario.BatterySpec` attribute -> ``SortieBroadcast`` field.
+BATTERY_MSG_FIELDS = {"capacity_mean": "battery_capacity_mean", "capacity_sd": "battery_capacity_sd",
+                      "capacity_min": "battery_capacity_min", "drain_flying": "battery_drain_flying",
+                      "drain_hovering": "battery_drain_hovering", "return_speed": "battery_return_speed",
+                      "margin": "battery_margin"}
+
+
+def battery_to_msg(msg, battery) -> None:
+    """Fill ``msg.battery`` and ``msg.battery_*`` from a BatterySpec already in SI (return speed
+    m/s: :func:`bee_agent.wire.battery_to_wire`); None leaves ``battery`` false and the rest 0."""
+    msg.battery = battery is not None
+    if battery is not None:
+        for attr, name in BATTERY_MSG_FIELDS.items():
+            setattr(msg, name, float(getattr(battery, attr)))
+
+
+def battery_from_msg(msg):
+    """The BatterySpec (SI, as on the wire) of a ``SortieBroadcast``, or None when ``battery`` is false."""
+    from .scenario import BatterySpec
+
+    if not msg.battery:
+        return None
+    return BatterySpec(**{attr: float(getattr(msg, name)) for attr, name in BATTERY_MSG_FIELDS.items()})

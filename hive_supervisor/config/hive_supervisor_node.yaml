@@ -20,6 +20,9 @@ hive_supervisor_node:
     fresh: false            # start over in out_dir: its files are moved into out_dir/previous-<timestamp>/ (never deleted)
     key_file: ""            # the run's signing key (0600 file; the launcher passes DIR/run.key); "" = unsigned, docs/SECURITY.md
     shard_loss_timeout: 5.0 # [s] a shard whose heartbeat stops this long while its upload is missing fails the sortie (0 = off)
+    upload_period: 0.0      # [s of simulated time] between a shard's batched uploads (broadcast); 0 = one upload at the end
+    plan_at_landed_fraction: 1.0  # closed loop: plan sortie j+1 once this fraction of the swarm landed (batch boundaries); 1 = wait for all
+    plan_deadline: 0.0      # [s, wall clock] after a broadcast: plan from the batches received so far (0 = none; DDS only)
     plots: true             # write trace.png and visits.png into out_dir
     experiment_id: ""       # "" = <scenario>-seed<seed>-<random>
     robots: 0               # overrides for tests (0 = the scenario's): N

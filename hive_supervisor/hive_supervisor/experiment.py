@@ -36,6 +36,25 @@ broadcast, perhaps some uploads in) is broadcast again at the first :meth:`step`
 final results (parameters, uploads, metrics) are then identical to an uninterrupted
 run's; only wall times differ.
 
+**Batched uploads and early planning** (issue 12; off by default). With ``upload_period``
+> 0 (carried by the broadcast) each shard uploads its sortie in batches as its robots land
+(``batch_index`` 0, 1, ..., the last ``final``; :mod:`hive_supervisor.uploads` accepts them in
+order, ignores duplicates, refuses a gap or a reordering naming ``batch_index``); each accepted
+batch is journaled before it counts. With ``plan_at_landed_fraction`` f < 1 the closed loop
+does not wait for every final batch of sortie ``j``: it records sortie ``j`` with the visits of
+the first batch boundary at which the shards' landed robots reach ``f N``
+(:meth:`hive_supervisor.uploads.UploadCollector.landed_cut`: defined by the batches' contents,
+never by when they arrive, so DDS and in process plan from exactly the same batches) and plans
+``j + 1``. With ``plan_deadline`` (s of the engine's clock after the broadcast; over ROS only,
+wall-clock, so not reproducible) it plans at that time from every batch received, if the
+fraction was not reached first. The batches of sortie ``j`` past the cut are *late*: they are
+collected while ``j + 1`` flies (journaled as they come) and added to sortie ``j``'s record
+just before sortie ``j + 2`` is planned (the engine waits for every final batch of ``j`` by
+then, within ``j``'s own ``sortie_timeout``), so every visit counts in the final metrics; the
+sortie's entry says what came late (``late``: the cut, the late batches and their visits).
+The last sortie is always recorded whole. The cut and each folding of late batches are
+journaled (``recorded`` with ``cut``, ``folded``) and replayed in order on resume.
+
 A *transport* moves messages and nothing else; it has two methods (:class:`Transport`):
 ``send_broadcast(broadcast)`` and ``publish_status(status)``. Uploads reach the engine
 through :meth:`Experiment.offer_upload` (from any thread), and time passes on the
@@ -63,14 +82,15 @@ from typing import Protocol
 import numpy as np
 
 from bee_agent.broadcast import Broadcast
-from bee_agent.checks import seed_value, swarm_size, timeout_seconds
+from bee_agent.checks import (landed_fraction_value, plan_deadline_value, seed_value, swarm_size, timeout_seconds,
+                              upload_period_value)
 
 from bee_agent.params import SortieParams
 from bee_agent.upload import Upload
 
 from .journal import FRESH_HINT, JournalError
 from .results import closed_loop_record, plain, sortie_entry
-from .uploads import DUPLICATE, UploadCollector, UploadRejected
+from .uploads import DUPLICATE, UploadCollector, UploadRejected, combine_batches
 
 PLANNING = "planning"      # phases of the engine (the published status states are below)
 WAITING = "waiting"
@@ -123,11 +143,16 @@ class SortieLogRow:
     plan_s: float
     wait_s: float
     shards: dict = field(default_factory=dict)
+    late_visits: float | None = None    # visits of the batches that came after the planning cut
+    late_batches: int | None = None
 
     def as_dict(self) -> dict:
-        return {"sortie": self.sortie, **self.params, "visits": self.visits,
-                **{k: self.metrics[k] for k in ("f1", "f2", "f3")}, "plan_s": self.plan_s,
-                "wait_s": self.wait_s, "shards": self.shards}
+        d = {"sortie": self.sortie, **self.params, "visits": self.visits,
+             **{k: self.metrics[k] for k in ("f1", "f2", "f3")}, "plan_s": self.plan_s,
+             "wait_s": self.wait_s, "shards": self.shards}
+        if self.late_batches is not None:
+            d.update(late_visits=self.late_visits, late_batches=self.late_batches)
+        return d
 
 
 def params_record(p) -> dict:
@@ -146,7 +171,8 @@ def upload_record(up) -> dict:
     return {"type": "upload", "experiment_id": up.experiment_id, "sortie": int(up.sortie_index),
             "shard": int(up.shard_index), "shard_count": int(up.shard_count), "robots_flown": int(up.robots_flown),
             "nx": int(up.nx), "ny": int(up.ny), "visits_per_cell": np.asarray(up.visits_per_cell, dtype=float),
-            "simulated_time": float(up.simulated_time), "wall_time": float(up.wall_time)}
+            "simulated_time": float(up.simulated_time), "wall_time": float(up.wall_time),
+            "robots_landed": int(up.robots_landed), "batch_index": int(up.batch_index), "final": bool(up.final)}
 
 
 def upload_from_record(r: dict) -> Upload:
@@ -154,7 +180,19 @@ def upload_from_record(r: dict) -> Upload:
     return Upload(experiment_id=str(r["experiment_id"]), sortie_index=int(r["sortie"]), shard_index=int(r["shard"]),
                   shard_count=int(r["shard_count"]), robots_flown=int(r["robots_flown"]), nx=int(r["nx"]),
                   ny=int(r["ny"]), visits_per_cell=np.asarray(r["visits_per_cell"], dtype=float),
-                  simulated_time=float(r.get("simulated_time", 0.0)), wall_time=float(r.get("wall_time", 0.0)))
+                  simulated_time=float(r.get("simulated_time", 0.0)), wall_time=float(r.get("wall_time", 0.0)),
+                  robots_landed=int(r.get("robots_landed", 0)), batch_index=int(r.get("batch_index", 0)),
+                  final=bool(r.get("final", True)))
+
+
+def cut_record(cut):
+    """A planning cut (``{shard: last batch index}`` or None = every batch) as a journal field."""
+    return None if cut is None else {str(k): int(v) for k, v in sorted(cut.items())}
+
+
+def cut_from_record(c):
+    """Inverse of :func:`cut_record`."""
+    return None if c is None else {int(k): int(v) for k, v in c.items()}
 
 
 def describe_params(p) -> str:
@@ -205,17 +243,30 @@ class Experiment:
     journal : hive_supervisor.journal.Journal, optional
         Where every decision is written before it is acted on; a journal that already
         holds this experiment is resumed (see the module docstring).
+    upload_period : float
+        Simulated seconds between a shard's batched uploads, sent in every broadcast (0, the
+        default: one upload per shard and sortie); a whole number of the scenario's ``dt``.
+    plan_at_landed_fraction : float
+        ``0 < f <= 1``: plan the next sortie once this fraction of the swarm has landed, on
+        batch boundaries (default 1: wait for every final upload, as without batches).
+    plan_deadline : float or None
+        Seconds of ``clock`` after a broadcast at which the next sortie is planned from the
+        batches received so far (default None: no deadline; 0 means none too).
     """
 
     def __init__(self, scenario, strategy, *, transport=None, experiment_id: str, shard_count: int = 1,
                  robots: int | None = None, seed: int = 0, sortie_timeout: float = 120.0,
                  clock=time.monotonic, logger=None, on_sortie=None, on_finish=None, journal=None,
-                 shard_loss_timeout: float | None = None):
+                 shard_loss_timeout: float | None = None, upload_period: float = 0.0,
+                 plan_at_landed_fraction: float = 1.0, plan_deadline: float | None = None):
         robots = robots if robots is not None else scenario.swarm.robots
         swarm_size(robots, shard_count)                     # limits, before anything is allocated
         seed_value(seed)
         if sortie_timeout is not None:
             timeout_seconds(sortie_timeout, "sortie_timeout")
+        self.upload_period = upload_period_value(upload_period, scenario.swarm.dt)
+        self.plan_at_landed_fraction = landed_fraction_value(plan_at_landed_fraction)
+        self.plan_deadline = plan_deadline_value(plan_deadline)
         self.scenario = scenario
         self.strategy = strategy
         self.transport = transport
@@ -259,6 +310,10 @@ class Experiment:
         self.resumed_sorties = 0           # sorties recorded from the journal at start-up
         self._journaled_broadcasts: set = set()
         self._plan_times: dict = {}        # sortie -> plan_s (journaled ones restored)
+        self._pending_late: dict = {}      # sortie recorded at a cut -> that cut; its late batches still to fold
+        self._late_deadline: dict = {}     # such a sortie -> engine clock by which its final batches must be in
+        self._offers = 0                   # accepted uploads so far (the run loop's wake-up check)
+        self._seen_offers = -1
         if journal is not None:
             self._resume(journal)
 
@@ -286,6 +341,7 @@ class Experiment:
                 self.rejections.append((exc.field, exc.reason))
                 raise
             if verdict != DUPLICATE:
+                self._offers += 1
                 self.lock.notify_all()
             return verdict
 
@@ -309,7 +365,15 @@ class Experiment:
         """Missing shards of the open sortie whose heartbeat stopped (see :meth:`note_heartbeat`)."""
         now = self.clock() if now is None else now
         with self.lock:
-            return self._silent(self.collector.missing_shards(), now)
+            return self._silent(self._missing(), now)
+
+    def _missing(self) -> list:
+        """Shards whose final upload of the open sortie, or of the earlier sortie recorded at a
+        cut and still waiting for its late batches, is not in (lock held)."""
+        missing = set(self.collector.missing_shards())
+        for i in self._pending_late:
+            missing.update(self.collector.missing_shards(i))
+        return sorted(missing)
 
     def _silent(self, shards, now) -> list:
         """Those of ``shards`` silent for more than ``shard_loss_timeout`` s: since their last
@@ -372,7 +436,11 @@ class Experiment:
         raw = json.dumps(plain(self.scenario.raw), sort_keys=True, default=float)
         return {"scenario": self.scenario.name, "scenario_sha256": hashlib.sha256(raw.encode()).hexdigest(),
                 "strategy": plain(dict(self.strategy.settings)), "shard_count": self.shard_count,
-                "robots": self.robots, "seed": self.seed, "sortie_count": self.sortie_count}
+                "robots": self.robots, "seed": self.seed, "sortie_count": self.sortie_count,
+                **({"batches": {"upload_period": self.upload_period,
+                                "plan_at_landed_fraction": self.plan_at_landed_fraction,
+                                "plan_deadline": self.plan_deadline}}
+                   if self.upload_period or self.plan_at_landed_fraction < 1 or self.plan_deadline else {})}
 
     @property
     def sortie_index(self) -> int:
@@ -381,7 +449,7 @@ class Experiment:
 
     def missing_shards(self) -> list:
         with self.lock:
-            return self.collector.missing_shards()
+            return self._missing()
 
     def metrics_so_far(self):
         """f1..f3 of the visits recorded so far, or None before the first upload."""
@@ -405,7 +473,7 @@ class Experiment:
                 continue
             if not worked:
                 with self.lock:
-                    if self.phase == WAITING and not self.collector.complete and not self._stop.is_set():
+                    if self.phase == WAITING and self._offers == self._seen_offers and not self._stop.is_set():
                         left = self._deadline - self.clock()
                         if left > 0:
                             self.lock.wait(timeout=min(poll, left))
@@ -427,12 +495,37 @@ class Experiment:
             return True
         now = self.clock() if now is None else now
         with self.lock:
-            j = self.collector.sortie_index
-            missing = self.collector.missing_shards()
-            if missing:
-                got = sorted(self.collector.uploads())
+            self._seen_offers = self._offers
+            c = self.collector
+            j = c.sortie_index
+            prev = j - 1 if (j - 1) in self._pending_late else None   # recorded at a cut, late batches due
+            prev_done = prev is None or c.is_complete(prev)
+            cut = self._cut(j, now)
+            if cut is not None and prev_done:
+                reason = None
+                uploads = c.uploads(j)
+                late_expected = False
+                if cut == "all":
+                    total = c.total(j)
+                    c.close(j)
+                    cut = None
+                else:
+                    total = c.total(j, cut)
+                    uploads = {k: combine_batches(c.batches(j, k)[:v + 1]) for k, v in cut.items() if v >= 0}
+                    late_expected = not all(cut[k] >= 0 and c.batches(j, k)[cut[k]].final for k in cut)
+                    if not late_expected:
+                        c.close(j)
+                if prev is not None:
+                    c.close(prev)
+            else:
+                missing = self._missing()
+                got = sorted(k for k, u in c.uploads().items() if u.final)
+                late_missing = [] if prev_done else c.missing_shards(prev)
                 if self._stop.is_set():
                     reason = f"{self._stopped_word()} while waiting for sortie {j} (missing shard(s) {missing})"
+                elif late_missing and now >= self._late_deadline.get(prev, self._deadline):
+                    reason = (f"sortie {prev}: timed out after {self.sortie_timeout:g} s waiting for the late "
+                              f"batches of shard(s) {', '.join(str(k) for k in late_missing)} of {self.shard_count}")
                 elif now >= self._deadline:
                     reason = (f"sortie {j}: timed out after {self.sortie_timeout:g} s waiting for upload(s) from "
                               f"shard(s) {', '.join(str(k) for k in missing)} of {self.shard_count} (received "
@@ -444,15 +537,54 @@ class Experiment:
                               f"{got if got else 'none'})")
                 else:
                     return False
-            else:
-                uploads = self.collector.uploads()
-                total = self.collector.close_sortie()
-                reason = None
         if reason is not None:
             self._fail(reason, code=self._exit_on_stop() if self._stop.is_set() else EXIT_FAILED)
-        else:
-            self._record(j, total, uploads, now)
+            return True
+        if prev is not None:
+            self._journal({"type": "folded", "sortie": prev})
+            self._fold(prev)
+        self._record(j, total, uploads, now, cut=cut, late_expected=late_expected)
         return True
+
+    def _cut(self, j, now):
+        """Where sortie ``j`` may be recorded now (lock held): ``"all"`` (every final batch is in),
+        a cut ``{shard: last batch index}`` (early planning: the landed fraction on a batch boundary,
+        else the deadline), or None (keep waiting). The last sortie is always recorded whole."""
+        c = self.collector
+        last = j >= self.sortie_count
+        if not last and self.plan_at_landed_fraction < 1:
+            cut = c.landed_cut(j, self.plan_at_landed_fraction)
+            if cut is not None:
+                return cut
+        if c.is_complete(j):
+            return "all"
+        if not last and self.plan_deadline is not None and self._broadcast_clock is not None \
+                and now >= self._broadcast_clock + self.plan_deadline:
+            return c.received_cut(j)
+        return None
+
+    def _fold(self, i) -> None:
+        """Add the late batches of sortie ``i`` (recorded at a cut) to its record, entry and log row."""
+        cut = self._pending_late.pop(i)
+        self._late_deadline.pop(i, None)
+        c = self.collector
+        late = c.total(i) - c.total(i, cut)                   # integer counts: exact
+        batches = [{"shard": k, "batch": int(b.batch_index), "visits": float(np.sum(b.visits_per_cell)),
+                    "robots_landed": int(b.robots_landed), "final": bool(b.final)}
+                   for k in range(self.shard_count) for b in c.batches(i, k)[cut.get(k, -1) + 1:]]
+        self.strategy.add_late_visits(i, late)
+        info = {"cut": {str(k): int(v) for k, v in sorted(cut.items())}, "batches": batches,
+                "visits": float(np.sum(late))}
+        with self.lock:
+            for e in self.entries:
+                if e["sortie"] == i:
+                    e["late"] = info
+                    e["uploaded_total_with_late"] = float(np.sum(self.strategy.records[i - 1].uploaded_visits))
+            for r in self.sortie_log:
+                if r.sortie == i:
+                    r.late_visits = info["visits"]
+                    r.late_batches = len(batches)
+        self.log.info(f"sortie {i}: {len(batches)} late batch(es), {info['visits']:.0f} visits, added to its record")
 
     def _stopped_word(self) -> str:
         return "stopped" if self._stop_code is None else "interrupted"
@@ -479,12 +611,12 @@ class Experiment:
         journal.check_fingerprint(fp)
         planned = {int(r["sortie"]): r for r in journal.of_type("planned")}
         self._journaled_broadcasts = {int(r["sortie"]) for r in journal.of_type("broadcast")}
-        waited = {int(r["sortie"]): float(r.get("wait_s", 0.0)) for r in journal.of_type("recorded")}
         uploads: dict = {}
         for r in journal.of_type("upload"):
             uploads.setdefault(int(r["sortie"]), []).append(upload_from_record(r))
         st = self.strategy
         est = st.drift_estimator
+        c = self.collector
         for j in range(1, self.sortie_count + 1):
             rec = planned.get(j)
             if rec is None:
@@ -498,15 +630,31 @@ class Experiment:
                 est.evaluations = int(rec["estimator_evaluations"])
             if j not in self._journaled_broadcasts:
                 break
-            self.collector.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie)
+            c.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie, keep_previous=True)
             for up in uploads.get(j, []):
-                self.collector.offer(up)
-            if not self.collector.complete:
-                break
-            got = self.collector.uploads()
-            total = self.collector.close_sortie()
-            self._close_sortie(j, total, got, waited.get(j, 0.0))
-            self.resumed_sorties += 1
+                c.offer(up)
+        # the decisions, in the order they were taken: a sortie recorded (whole or at a cut), the
+        # late batches of a sortie recorded at a cut added to it
+        for r in journal.records:
+            kind = r.get("type")
+            if kind == "folded":
+                self._fold(int(r["sortie"]))
+                c.close(int(r["sortie"]))
+            elif kind == "recorded":
+                j = int(r["sortie"])
+                cut = cut_from_record(r.get("cut"))
+                if cut is None:
+                    got, total = c.uploads(j), c.total(j)
+                    c.close(j)
+                else:
+                    total = c.total(j, cut)
+                    got = {k: combine_batches(c.batches(j, k)[:v + 1]) for k, v in cut.items() if v >= 0}
+                    if r.get("late_expected"):
+                        self._pending_late[j] = cut
+                    else:
+                        c.close(j)
+                self._close_sortie(j, total, got, float(r.get("wait_s", 0.0)), cut=cut)
+                self.resumed_sorties += 1
         self.log.info(f"experiment {self.experiment_id!r} resumed from {journal.path}: {self.resumed_sorties} "
                       f"sortie(s) recorded, {len(planned)} planned, next sortie {st.sortie_index}")
 
@@ -549,27 +697,37 @@ class Experiment:
         b = Broadcast.from_params(params, experiment_id=self.experiment_id, sortie_index=j,
                                   sortie_count=self.sortie_count, robot_count=self.robots,
                                   shard_count=self.shard_count, sortie_duration=sw.sortie_duration, time_step=sw.dt,
-                                  k_fly=sw.k_fly, seed=self.seed)
+                                  k_fly=sw.k_fly, seed=self.seed, battery=getattr(sw, "battery", None),
+                                  upload_period=self.upload_period)
         if j not in self._journaled_broadcasts:
             self._journal({"type": "broadcast", "sortie": j})
             self._journaled_broadcasts.add(j)
         with self.lock:
             if self.collector.sortie_index != j:      # (a resumed open sortie is open already)
-                self.collector.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie)
+                self.collector.open_sortie(j, robot_count=self.robots, steps=self.scenario.swarm.steps_per_sortie,
+                                           keep_previous=(j - 1) in self._pending_late)
             self._t_broadcast = time.perf_counter()
             self._broadcast_clock = self.clock()
             self._deadline = self._broadcast_clock + self.sortie_timeout
+            for i in self._pending_late:              # (resumed: late batches get this sortie's time)
+                self._late_deadline.setdefault(i, self._deadline)
             self.phase = WAITING
             self.lock.notify_all()
         self.transport.send_broadcast(b)
         self._status("waiting", f"sortie {j} broadcast; waiting for {self.shard_count} shard(s)")
 
-    def _close_sortie(self, j, total, uploads, wait_s):
-        """Record sortie ``j``'s total with the strategy and add its entry and log row."""
+    def _close_sortie(self, j, total, uploads, wait_s, cut=None):
+        """Record sortie ``j``'s total (at ``cut``: the visits up to it) with the strategy and add
+        its entry and log row."""
         st = self.strategy
         st.record_upload(j, total)
         plan_s = self._plan_times.get(j, 0.0)
         entry = sortie_entry(st, j, plan_wall_time=plan_s, micro_wall_time=wait_s)
+        if cut is not None:
+            entry["cut"] = {"batches": {str(k): int(v) for k, v in sorted(cut.items())},
+                            "robots_landed": int(sum(self.collector.batches(j, k)[v].robots_landed
+                                                     for k, v in cut.items() if v >= 0)),
+                            "visits": float(np.sum(total))}
         row = SortieLogRow(sortie=j, params=st.records[j - 1].params.to_mapping(), visits=float(total.sum()),
                            metrics=entry["metrics_after"], plan_s=plan_s, wait_s=wait_s,
                            shards={str(k): {"robots": u.robots_flown, "visits": float(np.sum(u.visits_per_cell)),
@@ -579,11 +737,17 @@ class Experiment:
             self.sortie_log.append(row)
         return entry
 
-    def _record(self, j, total, uploads, now):
+    def _record(self, j, total, uploads, now, cut=None, late_expected=False):
         st = self.strategy
         wait_s = time.perf_counter() - self._t_broadcast
-        entry = self._close_sortie(j, total, uploads, wait_s)
-        self._journal({"type": "recorded", "sortie": j, "wait_s": wait_s})
+        rec = {"type": "recorded", "sortie": j, "wait_s": wait_s}
+        if cut is not None:
+            rec.update(cut=cut_record(cut), late_expected=bool(late_expected))
+        self._journal(rec)
+        entry = self._close_sortie(j, total, uploads, wait_s, cut=cut)
+        if late_expected:
+            self._pending_late[j] = cut
+            self._late_deadline[j] = self._deadline
         with self.lock:
             if not self.finished:
                 self.phase = PLANNING

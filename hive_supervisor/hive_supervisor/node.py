@@ -10,7 +10,9 @@ whose sortie loop runs in a driver thread: broadcasts out on ``hive/sortie``, up
 (``ros_run.json``, ``sorties.tsv``) into ``out_dir`` and exits 0 (done) or 1 (a sortie
 timed out naming the missing shards, no layout, a planning error). It never learns the
 wind. Parameters: :data:`DEFAULTS` and :data:`RESUME_DEFAULTS`, documented in
-``config/hive_supervisor_node.yaml``.
+``config/hive_supervisor_node.yaml``; ``upload_period``, ``plan_at_landed_fraction`` and
+``plan_deadline`` are the batched uploads and early planning of the engine
+(:mod:`hive_supervisor.experiment`; a bad value: exit 2 naming it).
 
 With an ``out_dir``, the engine journals every decision there (``journal.jsonl``,
 :mod:`hive_supervisor.journal`); a hive started again on the same ``out_dir`` resumes
@@ -54,6 +56,7 @@ DEFAULTS = {
     "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0,
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "", "shard_loss_timeout": 5.0,
+    "upload_period": 0.0, "plan_at_landed_fraction": 1.0, "plan_deadline": 0.0,
 }
 
 #: Resume parameters: ``fresh`` starts over in ``out_dir`` (old files moved aside, never deleted).
@@ -205,8 +208,11 @@ class HiveSupervisorNode(Node):
             self.engine = Experiment(sc, strategy, transport=self, experiment_id=self.experiment_id,
                                      shard_count=cfg["shard_count"], seed=cfg["seed"],
                                      sortie_timeout=cfg["sortie_timeout"], logger=self.get_logger(),
-                                 shard_loss_timeout=cfg["shard_loss_timeout"] or None,
-                                     on_finish=self._write_results, journal=self.journal)
+                                     shard_loss_timeout=cfg["shard_loss_timeout"] or None,
+                                     on_finish=self._write_results, journal=self.journal,
+                                     upload_period=cfg["upload_period"],
+                                     plan_at_landed_fraction=cfg["plan_at_landed_fraction"],
+                                     plan_deadline=cfg["plan_deadline"] or None)
         except ValueError as exc:          # a journal of another experiment in out_dir
             return self._end(str(exc), EXIT_CONFIG)
         self._offer_early_uploads()

@@ -34,6 +34,14 @@ SPECS = {
                                     "one) while its upload is missing fails the sortie at once, named [s] "
                                     "(0: wait for sortie_timeout; needed for shards with heartbeat_period 0)",
                                     range=(0.0, 86400.0)),
+    "upload_period": ParamSpec("simulated time between a shard's batched uploads, sent in each broadcast [s] "
+                               "(0: one upload at the end of the sortie; else a whole number of time steps)",
+                               range=(0.0, 604800.0)),
+    "plan_at_landed_fraction": ParamSpec("closed loop: plan the next sortie once this fraction of the swarm has "
+                                         "landed, on batch boundaries (1: wait for every shard's final upload)",
+                                         range=(0.0, 1.0)),
+    "plan_deadline": ParamSpec("plan the next sortie this long after the broadcast from the batches received so "
+                               "far [s, wall clock] (0: no deadline)", range=(0.0, 604800.0)),
     "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
 }
 

@@ -12,7 +12,7 @@ import numpy as np
 from bee_agent.broadcast import Broadcast
 from bee_agent.upload import Upload
 from bee_agent.wire import broadcast_to_wire
-from field_world.ros_convert import f64_array, to_numpy
+from field_world.ros_convert import battery_to_msg, f64_array, to_numpy
 
 
 def broadcast_to_msg(b: Broadcast, *, stamp=None, frame_id: str = "field"):
@@ -40,6 +40,8 @@ def broadcast_to_msg(b: Broadcast, *, stamp=None, frame_id: str = "field"):
     msg.beacon_y = float(b.beacon_y)
     msg.switch_row = int(b.switch_row)
     msg.seed = int(b.seed)
+    battery_to_msg(msg, b.battery)
+    msg.upload_period = float(b.upload_period)
     return msg
 
 
@@ -50,7 +52,8 @@ def upload_from_msg(msg) -> Upload:
         shard_index=int(msg.shard_index), shard_count=int(msg.shard_count),
         robots_flown=int(msg.robots_flown), nx=int(msg.nx), ny=int(msg.ny),
         visits_per_cell=to_numpy(msg.visits_per_cell, np.float64),
-        simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time))
+        simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time),
+        robots_landed=int(msg.robots_landed), batch_index=int(msg.batch_index), final=bool(msg.final))
 
 
 def status_msg(status, *, stamp=None):

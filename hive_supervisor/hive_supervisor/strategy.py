@@ -169,6 +169,15 @@ class SortieStrategy:
         rec.uploaded_visits = arr
         return True
 
+    def add_late_visits(self, sortie_index: int, visits) -> None:
+        """Add visits of sortie ``sortie_index`` that arrived after it was recorded (batched uploads
+        past the planning cut, issue 12) to its record: later plans and the metrics count them."""
+        arr = visit_map(visits, self.layout.num_cells, "visits_per_cell", error=UploadError)
+        if not 1 <= sortie_index <= len(self.records) or self.records[sortie_index - 1].uploaded_visits is None:
+            raise UploadError("sortie_index", f"sortie {sortie_index} has no recorded upload to add late visits to")
+        rec = self.records[sortie_index - 1]
+        rec.uploaded_visits = rec.uploaded_visits + arr
+
     # -------------------------------------------------------------------------------
     def metrics_so_far(self) -> dict:
         """f1, f2, f3 and cultivar means of the recorded visits."""

@@ -15,6 +15,17 @@ robots it simulated. :class:`UploadCollector` gathers them for the hive node:
 * ``close_sortie()`` returns that total and freezes the sortie: later uploads for it
   are stale (an identical late duplicate is still harmless and reported as such).
 
+Batched uploads (issue 12): a shard may send a sortie in several batches, ``batch_index``
+0, 1, ... in order, the last with ``final``; a shard is complete once its final batch is
+in (a single upload is batch 0 with ``final``). A repeated batch identical to the stored one
+is a duplicate (ignored); a batch out of order or after a gap is refused naming
+``batch_index``, one after the final naming ``final``, a different batch under a stored
+index naming ``batch_index``, a ``robots_landed`` that decreases or exceeds the share naming
+``robots_landed``. :meth:`UploadCollector.landed_cut` finds the first batch boundary at which
+a fraction of the swarm has landed (the closed loop's early planning cut), and
+:meth:`UploadCollector.total` sums any prefix of each shard's batches. A sortie stays open for
+late batches after the next one is opened when ``open_sortie(..., keep_previous=True)``.
+
 Rejections (field named in the reason): ``experiment_id`` unknown; ``sortie_index``
 stale (an earlier sortie) or not broadcast yet; ``shard_count`` differs from the
 hive's; ``shard_index`` out of range or a different upload for a shard that already
@@ -45,8 +56,24 @@ class UploadRejected(MessageRejected):
 @dataclass
 class _Sortie:
     index: int
-    uploads: dict = field(default_factory=dict)   # shard_index -> Upload
+    uploads: dict = field(default_factory=dict)   # shard_index -> Upload: its batches so far combined
+    batches: dict = field(default_factory=dict)   # shard_index -> [Upload, ...] in batch order
     closed: bool = False
+
+
+def combine_batches(batches: list) -> Upload:
+    """One shard's batches as one upload: the visits summed in batch order, the last batch's
+    ``robots_landed``, ``batch_index``, ``final`` and times. A single batch is returned as is."""
+    if len(batches) == 1:
+        return batches[0]
+    last = batches[-1]
+    v = batches[0].visits_per_cell
+    for b in batches[1:]:
+        v = v + b.visits_per_cell
+    v.setflags(write=False)
+    return Upload(last.experiment_id, last.sortie_index, last.shard_index, last.shard_count, last.robots_flown,
+                  last.nx, last.ny, v, last.simulated_time, last.wall_time, last.robots_landed, last.batch_index,
+                  last.final)
 
 
 class UploadCollector:
@@ -89,16 +116,18 @@ class UploadCollector:
         """Index of the sortie being collected (0 before the first)."""
         return 0 if self._current is None else self._current.index
 
-    def open_sortie(self, sortie_index: int, *, robot_count: int | None = None, steps: int | None = None) -> None:
+    def open_sortie(self, sortie_index: int, *, robot_count: int | None = None, steps: int | None = None,
+                    keep_previous: bool = False) -> None:
         """Start collecting sortie ``sortie_index``; it must exceed every earlier one.
         ``steps`` (time steps of the sortie), when given, bounds each upload's total visits
-        by ``robots_flown * steps`` (a robot starts at most one visit per step)."""
+        by ``robots_flown * steps`` (a robot starts at most one visit per step).
+        The previous sortie is closed unless ``keep_previous`` (it still takes late batches)."""
         j = int(sortie_index)
         if j < 1:
             raise ValueError(f"sortie_index: must be >= 1, got {sortie_index}")
         if self._sorties and j <= max(self._sorties):
             raise ValueError(f"sortie_index: {j} is not after the last opened sortie {max(self._sorties)}")
-        if self._current is not None:
+        if self._current is not None and not keep_previous:
             self._current.closed = True
         if robot_count is not None:
             self.robot_count = int(robot_count)
@@ -133,20 +162,34 @@ class UploadCollector:
         sortie = self._sorties.get(j)
         if sortie is None:
             raise UploadRejected("sortie_index", f"sortie {j} was never broadcast by this hive")
-        prev = sortie.uploads.get(k)
-        if prev is not None and prev.same_content(up):
+        got = sortie.batches.get(k, [])
+        i = int(up.batch_index)
+        if i < len(got) and got[i].same_content(up):
             return DUPLICATE
         if sortie.closed:
             raise UploadRejected("sortie_index", f"stale: sortie {j} is closed (current sortie {self.sortie_index})")
-        if prev is not None:
-            raise UploadRejected("shard_index", f"shard {k} already uploaded different visits for sortie {j}")
+        if i < len(got):
+            if i == 0 and len(got) == 1 and got[0].final and up.final:
+                raise UploadRejected("shard_index", f"shard {k} already uploaded different visits for sortie {j}")
+            raise UploadRejected("batch_index", f"shard {k} already sent a different batch {i} of sortie {j}")
+        if got and got[-1].final:
+            raise UploadRejected("final", f"shard {k} already sent its final batch ({len(got) - 1}) of sortie {j}; "
+                                          f"batch {i} comes after it")
+        if i != len(got):
+            raise UploadRejected("batch_index", f"batch {i} of shard {k} for sortie {j} is out of order: expected "
+                                                f"batch {len(got)} (batches come in order, without gaps)")
         if self.robot_count is not None:
             share = shard_share(self.robot_count, k, self.shard_count)
             if int(up.robots_flown) != share:
                 raise UploadRejected("robots_flown", f"shard {k} should fly {share} of {self.robot_count} robots, "
                                                      f"upload says {up.robots_flown}")
+        if int(up.robots_landed) > int(up.robots_flown):
+            raise UploadRejected("robots_landed", f"{up.robots_landed} landed of {up.robots_flown} robots flown")
+        if got and int(up.robots_landed) < int(got[-1].robots_landed):
+            raise UploadRejected("robots_landed", f"{up.robots_landed} is fewer than the {got[-1].robots_landed} "
+                                                  f"landed by batch {len(got) - 1} (the count is cumulative)")
         if self.steps is not None:
-            total = float(np.sum(up.visits_per_cell))
+            total = float(np.sum(up.visits_per_cell)) + sum(float(np.sum(b.visits_per_cell)) for b in got)
             if total > int(up.robots_flown) * self.steps:
                 raise UploadRejected("visits_per_cell", f"{total:.0f} visits from {up.robots_flown} robots in "
                                                         f"{self.steps} steps is impossible (at most one visit per "
@@ -169,41 +212,101 @@ class UploadCollector:
         v.setflags(write=False)
         stored = Upload(up.experiment_id, int(up.sortie_index), int(up.shard_index), int(up.shard_count),
                         int(up.robots_flown), int(up.nx), int(up.ny), v, float(up.simulated_time),
-                        float(up.wall_time))
-        self._sorties[stored.sortie_index].uploads[stored.shard_index] = stored
+                        float(up.wall_time), int(up.robots_landed), int(up.batch_index), bool(up.final))
+        sortie = self._sorties[stored.sortie_index]
+        batches = sortie.batches.setdefault(stored.shard_index, [])
+        batches.append(stored)
+        sortie.uploads[stored.shard_index] = combine_batches(batches)
         return ACCEPTED
 
     # ---------------------------------------------------------------------------------
     def uploads(self, sortie_index: int | None = None) -> dict:
-        """``{shard_index: Upload}`` received for a sortie (default: the current one)."""
+        """``{shard_index: Upload}`` received for a sortie (default: the current one), each
+        shard's batches so far combined (:func:`combine_batches`)."""
         j = self.sortie_index if sortie_index is None else int(sortie_index)
         s = self._sorties.get(j)
         return {} if s is None else dict(s.uploads)
 
+    def batches(self, sortie_index: int, shard_index: int) -> list:
+        """The batches of shard ``shard_index`` for sortie ``sortie_index`` received so far, in order."""
+        s = self._sorties.get(int(sortie_index))
+        return [] if s is None else list(s.batches.get(int(shard_index), []))
+
     def missing_shards(self, sortie_index: int | None = None) -> list:
-        """Shard indices that have not uploaded the sortie (default: the current one)."""
+        """Shard indices whose final upload of the sortie is not in (default: the current one)."""
         j = self.sortie_index if sortie_index is None else int(sortie_index)
         got = self.uploads(j)
-        return [k for k in range(self.shard_count) if k not in got]
+        return [k for k in range(self.shard_count) if k not in got or not got[k].final]
+
+    def is_complete(self, sortie_index: int) -> bool:
+        """True when every shard's final upload of sortie ``sortie_index`` is in."""
+        return int(sortie_index) in self._sorties and not self.missing_shards(sortie_index)
+
+    def is_closed(self, sortie_index: int) -> bool:
+        s = self._sorties.get(int(sortie_index))
+        return s is not None and s.closed
 
     @property
     def complete(self) -> bool:
-        """True when every shard uploaded the current sortie."""
+        """True when every shard's final upload of the current sortie is in."""
         return self._current is not None and not self.missing_shards()
 
-    def total(self, sortie_index: int | None = None) -> np.ndarray:
-        """Sum over shards (in shard order) of the sortie's visit maps."""
+    def received_cut(self, sortie_index: int) -> dict:
+        """``{shard: index of its last batch received}`` (-1: none yet) -- every batch in so far."""
+        s = self._sorties[int(sortie_index)]
+        return {k: len(s.batches.get(k, [])) - 1 for k in range(self.shard_count)}
+
+    def landed_cut(self, sortie_index: int, fraction: float) -> dict | None:
+        """The closed loop's planning cut: the first batch boundary ``b`` (0, 1, ...) at which
+        the shards' ``robots_landed`` add up to at least ``fraction * robot_count``, as
+        ``{shard: last batch index in the cut}`` (``b``, or the shard's final index when that is
+        earlier); None while some shard's batch ``b`` is not in yet or no boundary reaches the
+        fraction before the finals. Depends only on the batches' contents, never on when they
+        arrived."""
+        s = self._sorties[int(sortie_index)]
+        need = float(fraction) * float(self.robot_count)
+        b = 0
+        while True:
+            cut, landed, all_final = {}, 0, True
+            for k in range(self.shard_count):
+                got = s.batches.get(k, [])
+                if got and got[-1].final and len(got) - 1 <= b:
+                    idx = len(got) - 1
+                elif len(got) > b:
+                    idx, all_final = b, False
+                else:
+                    return None                     # batch b of shard k is not in yet
+                cut[k] = idx
+                landed += int(got[idx].robots_landed)
+            if landed >= need:
+                return cut
+            if all_final:
+                return None                         # never reached before the finals
+            b += 1
+
+    def total(self, sortie_index: int | None = None, cut: dict | None = None) -> np.ndarray:
+        """Sum over shards (in shard order) of the sortie's visit maps: every batch (each shard's
+        final one must be in), or with ``cut`` (``{shard: last batch index}``, -1 = none) the
+        batches ``0 .. cut[k]`` of each shard."""
         j = self.sortie_index if sortie_index is None else int(sortie_index)
         if j not in self._sorties:
             raise KeyError(f"sortie {j} was never opened")
-        missing = self.missing_shards(j)
-        if missing:
-            raise RuntimeError(f"sortie {j}: shard(s) {missing} have not uploaded")
+        s = self._sorties[j]
+        if cut is None:
+            missing = self.missing_shards(j)
+            if missing:
+                raise RuntimeError(f"sortie {j}: shard(s) {missing} have not uploaded")
         total = np.zeros(self.num_cells)
-        ups = self._sorties[j].uploads
         for k in range(self.shard_count):
-            total = total + ups[k].visits_per_cell
+            if cut is None:
+                total = total + s.uploads[k].visits_per_cell
+            elif cut.get(k, -1) >= 0:
+                total = total + combine_batches(s.batches[k][:cut[k] + 1]).visits_per_cell
         return total
+
+    def close(self, sortie_index: int) -> None:
+        """Sortie ``sortie_index`` accepts no further uploads."""
+        self._sorties[int(sortie_index)].closed = True
 
     def close_sortie(self) -> np.ndarray:
         """The current sortie's total; the sortie accepts no further uploads."""

@@ -7,6 +7,13 @@ field and broadcast as they arrive over ROS, through the same SI round trip)
 shard k)``, the scenario's wind, unknown to the hive) and hands the uploads straight
 to the engine. So :func:`run_closed_loop_in_process` and a run of the three node
 processes over DDS take the same decisions and record the same visits.
+
+Batched uploads (``upload_period`` > 0): each shard's batches (:meth:`swarm_sim.shard.Shard.fly_batches`)
+are offered in simulated-time order (batch 0 of every shard, then batch 1, ...). The whole sortie
+is flown before the engine looks, so every batch is in at once; the engine's planning cut
+(``plan_at_landed_fraction``) is defined by the batches' contents, so it plans from exactly the
+batches a DDS run plans from, and the batches past the cut are recorded as late just the same.
+The wall-clock ``plan_deadline`` is a DDS-only option (every batch is in before it could fire).
 """
 
 from __future__ import annotations
@@ -41,18 +48,24 @@ class InProcessSwarm:
         the broadcast as it arrives over ROS (ft -> m -> ft, :func:`bee_agent.wire.roundtrip_broadcast`),
         so both transports fly bit-identical parameters."""
         broadcast = roundtrip_broadcast(broadcast)
+        flown = []
         for shard in self.shards:
             verdict, params = shard.decide(broadcast)
             if verdict != "fly":                      # pragma: no cover - the engine never repeats a sortie
                 continue
-            self.engine.offer_upload(shard.fly(broadcast, params))
+            flown.append(shard.fly_batches(broadcast, params))
+        for b in range(max((len(f) for f in flown), default=0)):     # simulated-time order
+            for batches in flown:
+                if b < len(batches):
+                    self.engine.offer_upload(batches[b])
 
     def publish_status(self, status) -> None:
         self.statuses.append(status)
 
 
 def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robots=None, progress=None,
-                               micro_backend="auto", journal_dir=None, fresh=False) -> dict:
+                               micro_backend="auto", journal_dir=None, fresh=False, upload_period=0.0,
+                               plan_at_landed_fraction=1.0) -> dict:
     """Fly every sortie of ``strategy`` through the experiment engine, in process.
 
     For each sortie ``j``: the engine plans ``p = strategy.next_sortie()``; the micro
@@ -70,6 +83,9 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
     :class:`hive_supervisor.journal.JournalError`, a ``ValueError``); ``fresh`` first moves
     the folder's files aside into ``previous-<timestamp>/``. The record is the same as an
     uninterrupted run's (wall times aside).
+
+    ``upload_period``, ``plan_at_landed_fraction``: batched uploads and early planning
+    (:class:`hive_supervisor.experiment.Experiment`; defaults: one upload, wait for all).
     """
     n = int(robots if robots is not None else (getattr(strategy.planner, "robots", None) or scenario.swarm.robots))
     swarm = InProcessSwarm(scenario, shard_count, backend=micro_backend)
@@ -92,7 +108,8 @@ def run_closed_loop_in_process(scenario, strategy, *, seed, shard_count=1, robot
                      else f"{scenario.name}-in-process-{uuid.uuid4().hex[:8]}")
     try:
         engine = Experiment(scenario, strategy, experiment_id=experiment_id, shard_count=shard_count, robots=n,
-                            seed=seed, sortie_timeout=None, on_sortie=report, journal=journal)
+                            seed=seed, sortie_timeout=None, on_sortie=report, journal=journal,
+                            upload_period=upload_period, plan_at_landed_fraction=plan_at_landed_fraction)
         if progress is not None and engine.resumed_sorties:
             progress(f"resumed {engine.resumed_sorties} sortie(s) from {journal.path}")
         swarm.attach(engine)

@@ -48,6 +48,17 @@ on as above. The sortie ends when no robot is flying, hovering or returning, or 
 The battery runs on the numpy backend only (``backend="auto"`` picks it; ``"numba"`` is
 refused).
 
+Landing hook (issue 12, batched uploads: ``simulate(..., landing=(every, callback))``):
+after every ``every`` steps, while the sortie is not over, the time loop pauses and calls
+``callback(step, visits, robots_landed)`` with the visits (M,) made by the robots that have
+landed since the previous call (all their visits: a landed robot makes no more) and the
+shard's robots landed so far; :attr:`SortieResult.unsent_visits` holds the rest (robots still
+out at the end, failed or lost ones), the final batch. The hook draws no random number and
+changes no arithmetic, so ``visits`` is bit-identical with and without it and the batches
+plus ``unsent_visits`` add up to ``visits`` exactly (integer counts). Without a battery no
+robot ever lands: the callback is never called and ``unsent_visits`` is ``visits`` (every
+backend); with a battery it runs where the battery does (numpy). Not with ``blocks``.
+
 Boundary: ``"unbounded"`` (the paper: the environment is unbounded; a robot outside
 the domain cannot visit flowers but keeps flying and may diffuse back) or
 ``"absorbing"`` (a robot that ends a move outside the domain is lost for the rest of
@@ -178,6 +189,8 @@ class SortieResult:
     recorded_visits: np.ndarray | None = field(default=None, repr=False)
     n_failed: int = 0
     n_landed: int = 0
+    unsent_visits: np.ndarray | None = field(default=None, repr=False)
+    """With the landing hook: the visits not handed to it (the final batch); else None."""
 
     @property
     def total_visits(self) -> float:
@@ -271,7 +284,8 @@ class MicroModel:
 
     # -----------------------------------------------------------------------------------
     def simulate(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,
-                 shard_count=1, return_positions=False, steps=None, threads=None, progress=None) -> SortieResult:
+                 shard_count=1, return_positions=False, steps=None, threads=None, progress=None,
+                 landing=None) -> SortieResult:
         """Simulate this shard's robots for one sortie and return a :class:`SortieResult`.
 
         ``params`` is a :class:`bee_agent.params.SortieParams` (a shared ``k_hov`` is
@@ -287,7 +301,17 @@ class MicroModel:
         (not the lost ones; arrays the callback must not keep or change). The time loop only
         pauses for it: the random stream and the arithmetic are the same, so the result is
         bit-identical to a call without it (tested). Not with ``blocks``.
+
+        ``landing``: ``(every, callback)`` -- the batched-upload hook of the module docstring,
+        ``callback(step, visits_landed_since_last_call, robots_landed_so_far)``; the rest is
+        :attr:`SortieResult.unsent_visits`. Changes no result. Not with ``blocks``.
         """
+        if landing is not None:
+            every_l, _cb = landing
+            if isinstance(every_l, bool) or int(every_l) != every_l or int(every_l) < 1:
+                raise ValueError(f"landing: expected (every >= 1, callback), got every={every_l!r}")
+            if self.blocks is not None:
+                raise ValueError("landing: the batched-upload hook is not available with blocks")
         if progress is not None:
             every, _callback = progress
             if isinstance(every, bool) or int(every) != every or int(every) < 1:
@@ -302,7 +326,9 @@ class MicroModel:
         n_steps = self.steps if steps is None else int(steps)
         if self.blocks is None:
             rng = make_rng(seed, sortie_index, run_index, shard_index)
-            visits, x, y, state, x0, y0, recorded = self._fly(params, n, rng, n_steps, return_positions, progress)
+            self._unsent = None
+            visits, x, y, state, x0, y0, recorded = self._fly(params, n, rng, n_steps, return_positions, progress,
+                                                              landing if self.battery is not None else None)
         else:
             visits, x, y, state, x0, y0, recorded = self._fly_blocks(params, n, seed, sortie_index, run_index,
                                                                      shard_index, n_steps, return_positions, threads)
@@ -316,6 +342,8 @@ class MicroModel:
             steps=self._steps_run if self.battery is not None and self.blocks is None else n_steps, t_simulated=n_steps * self.dt, backend=self.backend,
             sortie_index=int(sortie_index), run_index=int(run_index),
             shard_index=int(shard_index), shard_count=int(shard_count))
+        if landing is not None:      # without a battery nobody landed: the whole map is the final batch
+            res.unsent_visits = self._unsent if self.battery is not None else visits
         if return_positions:
             res.x0, res.y0, res.x, res.y, res.state = x0, y0, x, y, state
         return res
@@ -357,7 +385,7 @@ class MicroModel:
         y0 = cat(5) if return_positions else None
         return visits, cat(1), cat(2), cat(3), x0, y0, recorded
 
-    def _fly(self, params, n, rng, n_steps, return_positions, progress=None):
+    def _fly(self, params, n, rng, n_steps, return_positions, progress=None, landing=None):
         """``n`` robots from the hive for ``n_steps`` steps drawing from ``rng``: returns
         (visits, x, y, state, x0, y0, recorded_visits). With ``progress`` the steps run in chunks
         of ``every`` (the lists, the PCG64 state and the visits carry over unchanged from one
@@ -387,7 +415,7 @@ class MicroModel:
         if self.battery is not None:
             log = [] if p_fail > 0 else None
             fid, fx, fy, hid, hx, hy = self._run_numpy_battery(rng, x, y, state, fid, visits, n_steps, sigma,
-                                                               params, switch_x, table, absorbing, log)
+                                                               params, switch_x, table, absorbing, log, landing)
             if log is not None:
                 events = (np.concatenate([e[0] for e in log] or [np.zeros(0, np.int64)]),
                           np.concatenate([e[1] for e in log] or [np.zeros(0, np.int64)]))
@@ -512,8 +540,10 @@ class MicroModel:
         return fid, fx, fy, hid, hx, hy
 
     def _run_numpy_battery(self, rng, x, y, state, fid, visits, n_steps, sigma, params, switch_x, table,
-                           absorbing, log):
-        """:meth:`_run_numpy` with the battery (module docstring); sets ``self._steps_run``."""
+                           absorbing, log, landing=None):
+        """:meth:`_run_numpy` with the battery (module docstring); sets ``self._steps_run``.
+        With ``landing`` (the batched-upload hook) every visit is also kept as (robot, cell) until
+        its robot has landed and been handed to the callback; the rest ends in ``self._unsent``."""
         bat = self.battery
         lay = self.layout
         dt = self.dt
@@ -532,6 +562,8 @@ class MicroModel:
         rid = np.zeros(0, dtype=np.int64)     # returning: robot ids and flight time left
         rt = np.zeros(0)
         steps_run = 0
+        every = int(landing[0]) if landing is not None else 0
+        pend = [] if landing is not None else None      # (robot ids, cells) of visits not handed out yet
         for _ in range(n_steps):
             if fid.size == 0 and hid.size == 0 and rid.size == 0:
                 break                       # every robot landed, failed or was lost
@@ -587,10 +619,28 @@ class MicroModel:
             record_visits(visits, c[started])
             if log is not None:
                 log.append((fid[started], c[started]))
+            if pend is not None:
+                pend.append((fid[started], c[started]))
             (fid, fx, fy), (hid, hx, hy) = rebuild_lists((fid, fx, fy), (hid, hx, hy), started, resumed)
+            if every and steps_run % every == 0 and steps_run < n_steps and (fid.size or hid.size or rid.size):
+                ids, cells = self._pending(pend)
+                home = state[ids] == LANDED
+                pend = [(ids[~home], cells[~home])]
+                landing[1](steps_run, np.bincount(cells[home], minlength=lay.num_cells).astype(np.float64),
+                           int(np.count_nonzero(state == LANDED)))
         state[rid] = RETURNING
         self._steps_run = steps_run
+        if pend is not None:
+            self._unsent = np.bincount(self._pending(pend)[1], minlength=lay.num_cells).astype(np.float64)
         return fid, fx, fy, hid, hx, hy
+
+    @staticmethod
+    def _pending(pend):
+        """The landing hook's pending visits as one (robot ids, cells) pair."""
+        if not pend:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return (np.concatenate([p[0] for p in pend]).astype(np.int64),
+                np.concatenate([p[1] for p in pend]).astype(np.int64))
 
     # -----------------------------------------------------------------------------------
     def run_sortie(self, params, n_robots, *, seed, sortie_index=1, run_index=0, shard_index=0,

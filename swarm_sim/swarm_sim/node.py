@@ -202,16 +202,28 @@ class SwarmSimNode(LifecycleNode):
                                f"{b.sortie_duration} s ({detail!r})")
         self._worker.submit(self._fly, b, detail)
 
+    def _publish_upload(self, up):
+        """Publish one upload (a batch, or the sortie's only upload), signed."""
+        out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
+        self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
+        if not up.final:
+            self.get_logger().info(f"sortie {up.sortie_index}: batch {up.batch_index} uploaded at t = "
+                                   f"{up.simulated_time:g} s: {up.visits_per_cell.sum():.0f} visits, "
+                                   f"{up.robots_landed} robots landed so far")
+
     def _fly(self, b, params):
-        """Worker thread: fly the shard's robots and publish the upload."""
+        """Worker thread: fly the shard's robots and publish the upload -- with the broadcast's
+        ``upload_period`` > 0, each batch as soon as the micro model reaches its boundary."""
         try:
-            up = self.shard.fly(b, params, self._live_view(b))
-            out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
-            self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
+            ups = self.shard.fly_batches(b, params, on_batch=self._publish_upload, progress=self._live_view(b))
+            up = ups[-1]
+            visits = ups[0].visits_per_cell
+            for u in ups[1:]:
+                visits = visits + u.visits_per_cell
             self.last_robots = up.robots_flown
-            self.flown.append((b.sortie_index, up.visits_per_cell))
-            self.get_logger().info(f"sortie {b.sortie_index}: uploaded {up.visits_per_cell.sum():.0f} visits of "
-                                   f"{up.robots_flown} robots ({up.wall_time:.2f} s)")
+            self.flown.append((b.sortie_index, visits))
+            self.get_logger().info(f"sortie {b.sortie_index}: uploaded {visits.sum():.0f} visits of "
+                                   f"{up.robots_flown} robots in {len(ups)} batch(es) ({up.wall_time:.2f} s)")
         except Exception as exc:  # keep the node alive; the hive times out and names this shard
             self.get_logger().error(f"sortie {b.sortie_index} failed: {type(exc).__name__}: {exc}")
         finally:

@@ -10,6 +10,20 @@ model (eq. 2, :class:`swarm_sim.micro.MicroModel`) from the random stream
 ``(seed, sortie_index, run 0, shard k)`` and returns the upload
 (:class:`bee_agent.upload.Upload`).
 
+Batched uploads (issue 12): :meth:`Shard.fly_batches` flies the same sortie and returns
+(and hands to ``on_batch`` as soon as each is ready) a list of uploads: with the broadcast's
+``upload_period`` > 0, one batch every ``upload_period`` s of simulated time while the sortie
+runs (batch ``b``: the visits of the robots that landed since batch ``b - 1``, and the robots
+landed so far, :meth:`swarm_sim.micro.MicroModel.simulate`'s landing hook), then the final
+batch with every visit not sent yet (robots still out, failed or lost) and ``final`` true.
+Their visits add up to the single upload exactly. With ``upload_period`` 0 it is one upload
+(batch 0, final), :meth:`Shard.fly`. Without a battery no robot lands, so a shard sends only
+the final batch (the option is allowed and changes nothing then).
+
+The battery comes in the broadcast (:attr:`bee_agent.broadcast.Broadcast.battery`); with a
+battery the micro model runs on the numpy backend (``backend="numba"`` is refused, naming it)
+and the live-view hook is not used (the battery loop has none).
+
 ``swarm_sim_node`` wraps one shard for DDS; ``pollinate.inprocess`` runs ``K`` of them
 in one process. Both fly a sortie identically.
 """
@@ -19,6 +33,7 @@ from __future__ import annotations
 import time
 
 from bee_agent.broadcast import BroadcastTracker
+from bee_agent.checks import upload_period_steps
 from bee_agent.params import SortieParams
 from bee_agent.shares import shard_share
 from bee_agent.upload import Upload
@@ -65,28 +80,56 @@ class Shard:
         return self.tracker.decide(broadcast)
 
     def model(self, broadcast) -> MicroModel:
-        """The micro model for the broadcast's ``k_fly``, ``t_s`` and ``dt`` (kept while they stay)."""
-        key = (broadcast.k_fly, broadcast.sortie_duration, broadcast.time_step)
+        """The micro model for the broadcast's ``k_fly``, ``t_s``, ``dt`` and battery (kept while they stay)."""
+        battery = getattr(broadcast, "battery", None)
+        key = (broadcast.k_fly, broadcast.sortie_duration, broadcast.time_step, battery)
         model = self._models.get(key)
         if model is None:
             model = MicroModel(self.layout, k_fly=broadcast.k_fly, sortie_duration=broadcast.sortie_duration,
-                               dt=broadcast.time_step, wind=self.wind, boundary=self.boundary, backend=self.backend)
+                               dt=broadcast.time_step, wind=self.wind, boundary=self.boundary, backend=self.backend,
+                               battery=battery)
             self._models = {key: model}
         return model
 
     def fly(self, broadcast, params, progress=None) -> Upload:
-        """Simulate this shard's robots for ``broadcast`` (with its validated ``params``);
+        """Simulate this shard's robots for ``broadcast`` (with its validated ``params``) and
+        return its one upload (``upload_period`` must be 0; else :meth:`fly_batches`);
         ``progress``: the live-view hook of :meth:`MicroModel.simulate` (changes no result)."""
+        if getattr(broadcast, "upload_period", 0.0):
+            raise ValueError("upload_period: this broadcast asks for batched uploads; use Shard.fly_batches")
+        return self.fly_batches(broadcast, params, progress=progress)[0]
+
+    def fly_batches(self, broadcast, params, *, on_batch=None, progress=None) -> list:
+        """Fly the sortie and return its uploads in order (module docstring); ``on_batch(upload)``
+        is called with each as soon as it is ready (the last one after the flight).
+        ``progress``: the live-view hook (ignored with a battery); neither changes a result."""
         t0 = time.monotonic()
         model = self.model(broadcast)
-        visits = model.run_sortie(params, broadcast.robot_count, seed=broadcast.seed,
-                                  sortie_index=broadcast.sortie_index, run_index=0, shard_index=self.shard_index,
-                                  shard_count=self.shard_count, progress=progress)
-        return Upload(experiment_id=broadcast.experiment_id, sortie_index=int(broadcast.sortie_index),
-                      shard_index=self.shard_index, shard_count=self.shard_count,
-                      robots_flown=self.share(broadcast.robot_count), nx=self.layout.nx, ny=self.layout.ny,
-                      visits_per_cell=visits, simulated_time=model.steps * model.dt,
-                      wall_time=time.monotonic() - t0)
+        every = upload_period_steps(getattr(broadcast, "upload_period", 0.0), broadcast.time_step)
+        share = self.share(broadcast.robot_count)
+        batches: list = []
+
+        def upload(visits, *, simulated_time, landed, final):
+            up = Upload(experiment_id=broadcast.experiment_id, sortie_index=int(broadcast.sortie_index),
+                        shard_index=self.shard_index, shard_count=self.shard_count, robots_flown=share,
+                        nx=self.layout.nx, ny=self.layout.ny, visits_per_cell=visits, simulated_time=simulated_time,
+                        wall_time=time.monotonic() - t0, robots_landed=int(landed), batch_index=len(batches),
+                        final=final)
+            batches.append(up)
+            if on_batch is not None:
+                on_batch(up)
+
+        def landed(step, visits, n_landed):
+            upload(visits, simulated_time=step * model.dt, landed=n_landed, final=False)
+
+        if model.battery is not None:
+            progress = None                   # the battery's time loop has no live-view hook
+        res = model.simulate(params, broadcast.robot_count, seed=broadcast.seed, sortie_index=broadcast.sortie_index,
+                             run_index=0, shard_index=self.shard_index, shard_count=self.shard_count,
+                             progress=progress, landing=(every, landed) if every else None)
+        upload(res.unsent_visits if every else res.visits, simulated_time=model.steps * model.dt,
+               landed=res.n_landed, final=True)
+        return batches
 
     def warm_up(self) -> None:
         """Load/compile the micro model's kernels (a one-robot, one-step sortie) before the

@@ -58,6 +58,13 @@ def add_parser(sub):
     p.add_argument("--plan-time-limit", type=float, default=None, metavar="SECONDS",
                    help="stop each plan after SECONDS and use its best plan so far (default: no limit; "
                         "results then depend on the machine's speed)")
+    p.add_argument("--upload-period", type=float, default=0.0, metavar="SECONDS",
+                   help="closed loop: each shard uploads in batches every SECONDS of simulated time as its robots "
+                        "land (a whole number of dt; default 0: one upload at the end of each sortie)")
+    p.add_argument("--plan-at-landed-fraction", type=float, default=1.0, metavar="FRAC",
+                   help="closed loop: plan sortie j+1 once FRAC of the swarm has landed, from the batches up to that "
+                        "batch boundary; later batches are recorded as late and count at the end (0 < FRAC <= 1; "
+                        "default 1: wait for every upload)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output directory; a closed loop keeps its journal there (DIR/journal.jsonl) and, run "
@@ -124,7 +131,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
                       estimator_scheme=None, target_margin=0.0, reuse_library=False,
-                      plan_time_limit=None, journal=False, fresh=False) -> dict:
+                      plan_time_limit=None, journal=False, fresh=False, upload_period=0.0,
+                      plan_at_landed_fraction=1.0) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
@@ -133,7 +141,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     result dictionary (also written to ``out/result.json`` when ``out``), assembled by
     :func:`hive_supervisor.results.assemble_result` as the hive node's. ``journal`` (closed
     loop, with ``out``): keep the engine's journal in ``out`` and resume from it
-    (``fresh``: move the old files aside first).
+    (``fresh``: move the old files aside first). ``upload_period``, ``plan_at_landed_fraction``:
+    batched uploads and early planning of the closed loop (:mod:`hive_supervisor.experiment`).
     """
     from hive_supervisor.optimize import default_budget
     from hive_supervisor.planning import build_strategy
@@ -167,7 +176,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
 
         closed = run_closed_loop_in_process(scenario, strat, seed=seed, shard_count=shards, robots=n,
                                             progress=loop_msg, journal_dir=out if (journal and out) else None,
-                                            fresh=fresh)
+                                            fresh=fresh, upload_period=upload_period,
+                                            plan_at_landed_fraction=plan_at_landed_fraction)
         params = list(closed["params"])
     opt_wall = time.perf_counter() - t0
     if prog:
@@ -217,6 +227,13 @@ def run(args) -> int:
         raise ValueError("--target-margin must lie in (-0.5, 2)")
     if args.plan_time_limit is not None and not args.plan_time_limit > 0:
         raise ValueError("--plan-time-limit must be > 0 seconds")
+    from bee_agent.checks import landed_fraction_value, upload_period_value
+
+    upload_period_value(args.upload_period, scenario.swarm.dt, "--upload-period")
+    landed_fraction_value(args.plan_at_landed_fraction, "--plan-at-landed-fraction")
+    if mode != "closed" and (args.upload_period or args.plan_at_landed_fraction != 1.0):
+        raise ValueError("--upload-period/--plan-at-landed-fraction: need --strategy closed (the open loop flies "
+                         "no sortie)")
     if args.fresh:
         from hive_supervisor.journal import move_aside
 
@@ -228,7 +245,8 @@ def run(args) -> int:
                             horizon=args.horizon, robots=args.robots, shards=args.shards,
                             validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
                             target_margin=args.target_margin, reuse_library=args.reuse_library,
-                            plan_time_limit=args.plan_time_limit, journal=True)
+                            plan_time_limit=args.plan_time_limit, journal=True, upload_period=args.upload_period,
+                            plan_at_landed_fraction=args.plan_at_landed_fraction)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")

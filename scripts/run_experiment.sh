@@ -7,6 +7,7 @@
 #                             [--sorties BETA] [--strategy open|closed] [--optimizer NAME]
 #                             [--sortie-timeout SEC] [--wind-estimation] [--target-margin FRAC]
 #                             [--via auto|ros2|venv] [--key-file PATH] [--fresh]
+#                             [--upload-period SEC] [--plan-at-landed-fraction FRAC] [--plan-deadline SEC]
 #
 # Defaults: the built-in wind scenario, 1 shard, seed 0, --out out/experiment-<scenario>-seed<S>
 # (the scenario's name slugged to [A-Za-z0-9._-]), and a domain id in 1..39 that no other run of
@@ -18,6 +19,10 @@
 # Every broadcast and upload is signed (HMAC-SHA256) with the run's key: --key-file PATH, else
 # DIR/run.key, created (mode 0600) when it does not exist; every node gets its path
 # (docs/SECURITY.md).
+# Batched uploads (hive parameters, docs/ROS.md): --upload-period SEC (simulated s between a
+# shard's batches, a whole number of the scenario's dt; 0 = one upload), --plan-at-landed-fraction
+# FRAC (plan the next sortie once FRAC of the swarm has landed; 0 < FRAC <= 1), --plan-deadline
+# SEC (wall-clock s after a broadcast; 0 = none); checked against the scenario before any node starts.
 #
 # --via: `ros2 run <pkg> <exe>` (ros2), the executables in .venv/bin (venv), or ros2 when a
 # ros2 command exists (auto, the default). Through ros2 the two lifecycle nodes (field_world
@@ -48,10 +53,13 @@ OUT=""
 DOMAIN_ID=""
 SEED=0
 HIVE_EXTRA=()
+UPLOAD_PERIOD=0
+LANDED_FRACTION=1
+PLAN_DEADLINE=0
 KEY_FILE=""
 VIA=auto
 
-usage() { sed -n '2,37p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,42p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { printf 'run_experiment: %s\n' "$*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
 # Option values are checked here, so that nothing but a plain number or word reaches a node's
@@ -79,6 +87,9 @@ while [[ $# -gt 0 ]]; do
         --target-margin) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "target_margin:=$(as_float "$2")"); shift 2 ;;
         --wind-estimation) HIVE_EXTRA+=(-p "wind_estimation:=true"); shift ;;
         --fresh) HIVE_EXTRA+=(-p "fresh:=true"); shift ;;
+        --upload-period) need "$@"; float_opt "$1" "$2"; UPLOAD_PERIOD="$2"; shift 2 ;;
+        --plan-at-landed-fraction) need "$@"; float_opt "$1" "$2"; LANDED_FRACTION="$2"; shift 2 ;;
+        --plan-deadline) need "$@"; float_opt "$1" "$2"; PLAN_DEADLINE="$2"; shift 2 ;;
         --key-file) need "$@"; KEY_FILE="$2"; shift 2 ;;
         --via) need "$@"; VIA="$2"; shift 2 ;;
         -h|--help) usage; exit 0 ;;
@@ -106,7 +117,7 @@ export RCUTILS_LOGGING_BUFFERED_STREAM=0
 # The scenario's name (slugged for paths: [A-Za-z0-9._-], no leading dot) and wind, one per
 # line (python run from / so that the source folders in the repo root cannot shadow the
 # installed packages).
-SCEN_INFO="$(cd / && "$VENV/bin/python" - "$SCENARIO" <<'EOF'
+SCEN_INFO="$(cd / && "$VENV/bin/python" - "$SCENARIO" "$UPLOAD_PERIOD" "$LANDED_FRACTION" "$PLAN_DEADLINE" <<'EOF'
 import math, re, sys
 from field_world.scenario import ScenarioError, load_scenario
 try:
@@ -115,6 +126,13 @@ except ScenarioError as exc:
     sys.exit(f"run_experiment: {exc}")
 except (OSError, RecursionError, MemoryError, UnicodeError) as exc:
     sys.exit(f"run_experiment: --scenario {sys.argv[1]}: cannot be read ({type(exc).__name__})")
+from bee_agent.checks import landed_fraction_value, plan_deadline_value, upload_period_value
+try:
+    upload_period_value(float(sys.argv[2]), s.swarm.dt, "--upload-period")
+    landed_fraction_value(float(sys.argv[3]), "--plan-at-landed-fraction")
+    plan_deadline_value(float(sys.argv[4]), "--plan-deadline")
+except ValueError as exc:
+    sys.exit(f"run_experiment: {exc}")
 w = s.wind or (0.0, 0.0)
 if not all(math.isfinite(float(v)) for v in w):
     sys.exit(f"run_experiment: {sys.argv[1]}: wind: must be finite, got {list(w)}")
@@ -314,7 +332,9 @@ if [[ "$AUTOSTART" == false ]]; then
     fi
 fi
 start hive hive_supervisor hive_supervisor_node --ros-args --params-file "$CFG_HIVE" -p "scenario:=$SCENARIO" \
-    -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" -p "key_file:=$KEY_FILE" "${HIVE_EXTRA[@]}"
+    -p "shard_count:=$SHARDS" -p "seed:=$SEED" -p "out_dir:=$OUT" -p "key_file:=$KEY_FILE" \
+    -p "upload_period:=$(as_float "$UPLOAD_PERIOD")" -p "plan_at_landed_fraction:=$(as_float "$LANDED_FRACTION")" \
+    -p "plan_deadline:=$(as_float "$PLAN_DEADLINE")" "${HIVE_EXTRA[@]}"
 PIDLIST=""; for name in "${ORDER[@]}"; do PIDLIST+="$name=${PIDS[$name]} "; done
 echo "run_experiment: started ${PIDLIST% }"
 

@@ -168,7 +168,9 @@ class HiveSupervisorNode(Node):
 
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
-        what = f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index})"
+        what = (f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index}"
+                + ("" if up.batch_index == 0 and up.final else
+                   f", batch {up.batch_index}{' final' if up.final else ''}, {up.robots_landed} landed") + ")")
         problem = signature_problem(msg, self.key) if self.key is not None else None
         if problem:                            # forged or foreign: changes nothing
             self.signature_rejections.append(("signature", problem))

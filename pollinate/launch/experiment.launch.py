@@ -9,7 +9,9 @@ name or a scenario YAML path), ``shards`` (K), ``seed``, ``out_dir`` (where the 
 result files; empty = nowhere), ``wind_estimation`` (true/false), and the quick-run overrides
 ``robots`` (N), ``sortie_duration`` (t_s, s), ``sorties`` (beta), ``budget`` (macro evaluations
 per plan; 0 = each setting's default), ``key_file`` (the run's signing key: every broadcast and
-upload is signed, docs/SECURITY.md; default ``<out_dir>/run.key``, created when missing). Each node reads its parameter file from
+upload is signed, docs/SECURITY.md; default ``<out_dir>/run.key``, created when missing), and the
+batched uploads ``upload_period`` (s), ``plan_at_landed_fraction``, ``plan_deadline`` (s; checked
+against the scenario like ``pollinate optimize``'s options). Each node reads its parameter file from
 ``share/<pkg>/config``; the shards get the scenario's wind (the hive never sees it), named
 ``swarm_sim_0`` .. ``swarm_sim_<K-1>``, as scripts/run_experiment.sh names them. field_world and
 the shards are lifecycle nodes started with ``autostart:=false``; launch configures each and
@@ -42,6 +44,10 @@ ARGUMENTS = [
     ("sortie_duration", "0.0", "override t_s in s (0 = the scenario's)"),
     ("sorties", "0", "override beta (0 = the scenario's)"),
     ("budget", "0", "macro evaluations per plan call (0 = the node's default)"),
+    ("upload_period", "0.0", "simulated s between a shard's batched uploads (0 = one upload per sortie)"),
+    ("plan_at_landed_fraction", "1.0", "closed loop: plan the next sortie once this fraction of the swarm "
+                                       "landed (0 < f <= 1; 1 = wait for every upload)"),
+    ("plan_deadline", "0.0", "wall-clock s after a broadcast to plan from the batches received (0 = none)"),
     ("key_file", "", "the run's signing key (default: <out_dir>/run.key, created when missing; "
                      "empty without out_dir = a key for this launch only, in a private temporary file)"),
 ]
@@ -117,6 +123,14 @@ def _nodes(context):
                    "robots": _int("robots", arg["robots"]),
                    "sortie_duration": _float("sortie_duration", arg["sortie_duration"]),
                    "sorties": _int("sorties", arg["sorties"]), "budget": _int("budget", arg["budget"])}
+    from bee_agent.checks import landed_fraction_value, plan_deadline_value, upload_period_value
+
+    period = upload_period_value(_float("upload_period", arg["upload_period"]), sc.swarm.dt,
+                                 "argument upload_period")
+    fraction = landed_fraction_value(_float("plan_at_landed_fraction", arg["plan_at_landed_fraction"]),
+                                     "argument plan_at_landed_fraction")
+    deadline = plan_deadline_value(_float("plan_deadline", arg["plan_deadline"]), "argument plan_deadline")
+    hive_params.update(upload_period=period, plan_at_landed_fraction=fraction, plan_deadline=deadline or 0.0)
     cwd = out_dir or None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)

@@ -273,3 +273,86 @@ def test_bad_engine_options_are_refused_naming_them(battery_scenario):
         run(battery_scenario, plan_at_landed_fraction=0.0)
     with pytest.raises(ValueError, match="upload_period: 0.07 s is not a whole number"):
         run(battery_scenario, upload_period=0.07)
+
+
+# ------------------------------------------------------------------------------ engine, fake transport and clock
+from test_experiment import FakeClock, FakeTransport, upload  # noqa: E402
+
+
+def fake_engine(scenario, **kw):
+    from hive_supervisor.experiment import Experiment
+    strategy = build_strategy(scenario, strategy="closed", budget=20, seed=3)
+    return Experiment(scenario, strategy, transport=FakeTransport(), experiment_id="exp-1", shard_count=2, seed=3,
+                      sortie_timeout=30.0, clock=FakeClock(), upload_period=1.0, **kw)
+
+
+def test_deadline_plans_from_the_batches_received_and_folds_the_late_ones(ros_small):
+    from hive_supervisor.experiment import DONE, PLANNING
+    e = fake_engine(ros_small, plan_deadline=5.0)
+    assert e.step() and e.transport.broadcasts[-1].upload_period == 1.0
+    n = ros_small.layout.num_cells
+    ones = np.ones(n)
+    e.offer_upload(upload(e, shard=0, visits=ones, robots_landed=10, batch_index=0, final=False))
+    assert not e.step()                                       # before the deadline: waiting
+    e.clock.now += 5.0
+    assert e.step() and e.phase == PLANNING                   # the deadline: sortie 1 recorded from one batch
+    np.testing.assert_array_equal(e.strategy.records[0].uploaded_visits, ones)
+    assert e.step()                                           # sortie 2 planned and broadcast
+    assert e.transport.broadcasts[-1].sortie_index == 2
+    with pytest.raises(UploadRejected) as exc:                # out of order: batch 2 before batch 1
+        e.offer_upload(upload(e, sortie=1, shard=0, visits=ones, robots_landed=20, batch_index=2, final=True))
+    assert exc.value.field == "batch_index" and e.rejections[-1][0] == "batch_index"
+    e.offer_upload(upload(e, sortie=1, shard=0, visits=2 * ones, robots_landed=20, batch_index=1, final=True))
+    e.offer_upload(upload(e, sortie=1, shard=1, visits=3 * ones, robots_landed=0, batch_index=0, final=True))
+    for k in range(2):
+        e.offer_upload(upload(e, sortie=2, shard=k, visits=ones, batch_index=0, final=True))
+    assert e.step() and e.phase == DONE
+    np.testing.assert_array_equal(e.strategy.records[0].uploaded_visits, 6 * ones)   # late visits counted
+    late = e.entries[0]["late"]
+    assert late["cut"] == {"0": 0, "1": -1} and late["visits"] == 5 * n
+    assert [(b["shard"], b["batch"]) for b in late["batches"]] == [(0, 1), (1, 0)]
+    assert e.sortie_log[0].late_batches == 2
+
+
+def test_late_batches_that_never_come_fail_the_run_naming_the_sortie(ros_small):
+    from hive_supervisor.experiment import FAILED
+    e = fake_engine(ros_small, plan_deadline=5.0)
+    e.step()
+    e.clock.now += 5.0
+    assert e.step()                                           # cut with nothing received
+    e.step()                                                  # sortie 2 broadcast
+    for k in range(2):
+        e.offer_upload(upload(e, sortie=2, shard=k, batch_index=0, final=True))
+    e.offer_upload(upload(e, sortie=1, shard=0, batch_index=0, final=True))
+    assert not e.step()                                       # sortie 1's shard 1 still owes its batches
+    e.clock.now += 31.0
+    assert e.step() and e.phase == FAILED
+    assert "sortie 1: timed out" in e.message and "late batches of shard(s) 1 of 2" in e.message
+
+
+def test_landed_fraction_cut_through_the_engine(ros_small):
+    from hive_supervisor.experiment import PLANNING
+    e = fake_engine(ros_small, plan_at_landed_fraction=0.5)
+    e.step()
+    n = ros_small.layout.num_cells
+    N = e.robots
+    e.offer_upload(upload(e, shard=0, visits=np.ones(n), robots_landed=N // 4, batch_index=0, final=False))
+    e.offer_upload(upload(e, shard=1, visits=np.ones(n), robots_landed=N // 8, batch_index=0, final=False))
+    assert not e.step()                                       # 3/8 landed at boundary 0
+    e.offer_upload(upload(e, shard=1, visits=np.ones(n), robots_landed=N // 4, batch_index=1, final=False))
+    assert not e.step()                                       # shard 0's batch 1 not in yet
+    e.offer_upload(upload(e, shard=0, visits=np.ones(n), robots_landed=N // 4, batch_index=1, final=False))
+    assert e.step() and e.phase == PLANNING                   # 4/8 at boundary 1: the cut
+    np.testing.assert_array_equal(e.strategy.records[0].uploaded_visits, 4 * np.ones(n))
+    assert e.entries[0]["cut"]["batches"] == {"0": 1, "1": 1}
+
+
+def test_cli_refuses_bad_batch_options_in_one_line(capsys):
+    from pollinate.cli import main
+    for args, name in ((["--upload-period", "0.07"], "--upload-period"),
+                       (["--plan-at-landed-fraction", "0"], "--plan-at-landed-fraction"),
+                       (["--plan-at-landed-fraction", "1.5"], "--plan-at-landed-fraction")):
+        rc = main(["optimize", "--scenario", BATTERY, "--strategy", "closed", "--out", "/tmp/batches-never"] + args)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and name in err[0], err
+    assert not os.path.exists("/tmp/batches-never/journal.jsonl")

@@ -206,14 +206,14 @@ def test_swarm_keeps_answering_during_a_sortie(ros_context, tmp_path):
     in_flight, release = threading.Event(), threading.Event()
     try:
         assert spin_until(ex, lambda: swarm.shard is not None, 10)
-        fly = swarm.shard.fly
+        fly = swarm.shard.fly_batches
 
-        def held_fly(b, p, progress=None):     # the real flight, held in the worker until released
+        def held_fly(b, p, **kw):              # the real flight, held in the worker until released
             in_flight.set()
             assert release.wait(30), "never released"
-            return fly(b, p, progress)
+            return fly(b, p, **kw)
 
-        swarm.shard.fly = held_fly
+        swarm.shard.fly_batches = held_fly
         p = SortieParams(5.0, 3.0, [0.5] * 3, -10.0, 20.0, 2)
         b = Broadcast.from_params(p, experiment_id="busy", sortie_index=1, sortie_count=1, robot_count=300,
                                   shard_count=1, sortie_duration=10.0, time_step=0.05, k_fly=0.2, seed=1)

@@ -126,7 +126,12 @@ class HiveSupervisorNode(Node):
         stamp = self.get_clock().now().to_msg()
         if not self._publish(self.status_pub, lambda: status_msg(status, stamp=stamp)):
             return
-        self.diagnostics.publish()                                 # a state change shows at once
+        try:
+            self.diagnostics.publish()                             # a state change shows at once
+        except Exception:           # a signal shut the context down after the status went out
+            if self.context.ok() and not self._closing:
+                raise
+            return
         st = self.engine.strategy if self.engine is not None else None
         flown = sum(r.uploaded_visits is not None for r in st.records) if st is not None else 0
         if st is not None and flown != self._mapped_sorties:     # the live view: after every sortie

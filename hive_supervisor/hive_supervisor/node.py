@@ -14,7 +14,9 @@ wind. With ``on_shard_loss:=reassign`` a shard lost mid-sortie (heartbeat silent
 published, signed, on ``hive/assignment`` (``bee_interfaces/ShareAssignment``; reliable,
 keep-all, transient-local) and that shard's upload of the share (``flown_by`` = itself)
 is accepted; ``ros_run.json`` lists the assignments under ``reassigned``. Parameters: :data:`DEFAULTS` and :data:`RESUME_DEFAULTS`, documented in
-``config/hive_supervisor_node.yaml``.
+``config/hive_supervisor_node.yaml``; ``upload_period``, ``plan_at_landed_fraction`` and
+``plan_deadline`` are the batched uploads and early planning of the engine
+(:mod:`hive_supervisor.experiment`; a bad value: exit 2 naming it).
 
 With an ``out_dir``, the engine journals every decision there (``journal.jsonl``,
 :mod:`hive_supervisor.journal`); a hive started again on the same ``out_dir`` resumes
@@ -59,6 +61,7 @@ DEFAULTS = {
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "", "shard_loss_timeout": 5.0,
     "on_shard_loss": "fail",
+    "upload_period": 0.0, "plan_at_landed_fraction": 1.0, "plan_deadline": 0.0,
 }
 
 #: Resume parameters: ``fresh`` starts over in ``out_dir`` (old files moved aside, never deleted).
@@ -138,7 +141,12 @@ class HiveSupervisorNode(Node):
         stamp = self.get_clock().now().to_msg()
         if not self._publish(self.status_pub, lambda: status_msg(status, stamp=stamp)):
             return
-        self.diagnostics.publish()                                 # a state change shows at once
+        try:
+            self.diagnostics.publish()                             # a state change shows at once
+        except Exception:           # a signal shut the context down after the status went out
+            if self.context.ok() and not self._closing:
+                raise
+            return
         st = self.engine.strategy if self.engine is not None else None
         flown = sum(r.uploaded_visits is not None for r in st.records) if st is not None else 0
         if st is not None and flown != self._mapped_sorties:     # the live view: after every sortie
@@ -181,7 +189,9 @@ class HiveSupervisorNode(Node):
     def _on_upload(self, msg):
         up = upload_from_msg(msg)
         what = (f"upload (experiment {up.experiment_id!r}, sortie {up.sortie_index}, shard {up.shard_index}"
-                + (f", flown by shard {up.flier}" if up.flier != up.shard_index else "") + ")")
+                + (f", flown by shard {up.flier}" if up.flier != up.shard_index else "")
+                + ("" if up.batch_index == 0 and up.final else
+                   f", batch {up.batch_index}{' final' if up.final else ''}, {up.robots_landed} landed") + ")")
         problem = signature_problem(msg, self.key) if self.key is not None else None
         if problem:                            # forged or foreign: changes nothing
             self.signature_rejections.append(("signature", problem))
@@ -222,8 +232,11 @@ class HiveSupervisorNode(Node):
                                      shard_count=cfg["shard_count"], seed=cfg["seed"],
                                      sortie_timeout=cfg["sortie_timeout"], logger=self.get_logger(),
                                      shard_loss_timeout=cfg["shard_loss_timeout"] or None,
-                                     on_shard_loss=cfg["on_shard_loss"], upload_period=cfg.get("upload_period", 0.0),
-                                     on_finish=self._write_results, journal=self.journal)
+                                     on_shard_loss=cfg["on_shard_loss"],
+                                     on_finish=self._write_results, journal=self.journal,
+                                     upload_period=cfg["upload_period"],
+                                     plan_at_landed_fraction=cfg["plan_at_landed_fraction"],
+                                     plan_deadline=cfg["plan_deadline"] or None)
         except ValueError as exc:          # a journal of another experiment in out_dir
             return self._end(str(exc), EXIT_CONFIG)
         self._offer_early_uploads()

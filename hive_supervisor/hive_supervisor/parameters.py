@@ -38,6 +38,14 @@ SPECS = {
     "on_shard_loss": ParamSpec("a lost shard (shard_loss_timeout): fail = the sortie fails naming it; reassign = a "
                                "live shard flies its share from the lost shard's own stream (same result; needs "
                                "shard_loss_timeout > 0)", choices=SHARD_LOSS_POLICIES),
+    "upload_period": ParamSpec("simulated time between a shard's batched uploads, sent in each broadcast [s] "
+                               "(0: one upload at the end of the sortie; else a whole number of time steps)",
+                               range=(0.0, 604800.0)),
+    "plan_at_landed_fraction": ParamSpec("closed loop: plan the next sortie once this fraction of the swarm has "
+                                         "landed, on batch boundaries (1: wait for every shard's final upload)",
+                                         range=(0.0, 1.0)),
+    "plan_deadline": ParamSpec("plan the next sortie this long after the broadcast from the batches received so "
+                               "far [s, wall clock] (0: no deadline)", range=(0.0, 604800.0)),
     "key_file": ParamSpec("the run's signing key (a 0600 file; empty: unsigned messages, docs/SECURITY.md)"),
 }
 

@@ -248,23 +248,36 @@ class SwarmSimNode(LifecycleNode):
         self.get_logger().warning(f"sortie {b.sortie_index}: flying shard {share}'s share too (reassigned by the hive)")
         self._worker.submit(self._fly, b, params, share)
 
+    def _publish_upload(self, up):
+        """Publish one upload (a batch, or the sortie's only upload), signed."""
+        out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
+        self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
+        if not up.final:
+            self.get_logger().info(f"sortie {up.sortie_index}: batch {up.batch_index} uploaded at t = "
+                                   f"{up.simulated_time:g} s: {up.visits_per_cell.sum():.0f} visits, "
+                                   f"{up.robots_landed} robots landed so far")
+
     def _fly(self, b, params, share=None):
-        """Worker thread: fly the shard's robots (or the reassigned ``share``) and publish the upload."""
+        """Worker thread: fly the shard's robots (or the reassigned ``share``, from its own
+        stream, no live view) and publish the upload -- with the broadcast's ``upload_period``
+        > 0, each batch as soon as the micro model reaches its boundary."""
         try:
             if share is None:
-                up = self.shard.fly(b, params, self._live_view(b))
-            else:                                   # another shard's share: its own stream, no live view
-                up = self.shard.fly(b, params, None, share_index=share)
-            out = upload_to_msg(up, stamp=self.get_clock().now().to_msg())
-            self.upload_pub.publish(sign_msg(out, self.key) if self.key is not None else out)
+                ups = self.shard.fly_batches(b, params, on_batch=self._publish_upload, progress=self._live_view(b))
+            else:
+                ups = self.shard.fly_batches(b, params, on_batch=self._publish_upload, share_index=share)
+            up = ups[-1]
+            visits = ups[0].visits_per_cell
+            for u in ups[1:]:
+                visits = visits + u.visits_per_cell
             self.last_robots = up.robots_flown
             if share is None:
-                self.flown.append((b.sortie_index, up.visits_per_cell))
+                self.flown.append((b.sortie_index, visits))
             else:
-                self.flown_for.append((b.sortie_index, share, up.visits_per_cell))
-            self.get_logger().info(f"sortie {b.sortie_index}: uploaded {up.visits_per_cell.sum():.0f} visits of "
-                                   f"{up.robots_flown} robots" + (f" (share {share}, flown for the lost shard)"
-                                                                  if share is not None else "")
+                self.flown_for.append((b.sortie_index, share, visits))
+            self.get_logger().info(f"sortie {b.sortie_index}: uploaded {visits.sum():.0f} visits of "
+                                   f"{up.robots_flown} robots in {len(ups)} batch(es)"
+                                   + (f" (share {share}, flown for the lost shard)" if share is not None else "")
                                    + f" ({up.wall_time:.2f} s)")
         except Exception as exc:  # keep the node alive; the hive times out and names this shard
             self.get_logger().error(f"sortie {b.sortie_index} failed: {type(exc).__name__}: {exc}")

@@ -186,15 +186,17 @@ def test_a_resumed_engine_reissues_the_journaled_assignment_and_never_assigns_tw
         [("upload", 0, None), ("assignment", 1, 0), ("upload", 1, 0)]
     j2 = Journal.open(str(tmp_path))
     e2, swarm2 = make(ros_small, shards=2, journal=j2)
-    assert e2.resumed_sorties == 1                             # sortie 1 complete from the journal
-    assert e2.reassigned == [{"sortie": 1, "share": 1, "assigned_to": 0}]
+    # every upload of sortie 1 is journaled, none planned again: sortie 1 is recorded from them once its
+    # broadcast (and its journaled assignment) went out again (the batched-upload engine's replay order)
+    assert e2.resumed_sorties == 0 and e2.reassigned == [{"sortie": 1, "share": 1, "assigned_to": 0}]
     while not e2.finished:                                     # sortie 2 healthy
         assert e2.step()
         if e2.phase == WAITING:
             for k in range(2):
                 e2.offer_upload(swarm2.fly(k))
-    assert e2.phase == DONE and swarm2.assignments == []
+    assert e2.phase == DONE and swarm2.assignments == [Assignment("exp-r", 1, 1, 0, 2)]   # the same, again
     assert strip(e2.record()) == strip(ref.record())
+    assert sum(r["type"] == "assignment" for r in j2.records) == 1                            # never chosen twice
     j2.close()
 
 

@@ -137,6 +137,13 @@ def test_killed_shard_makes_the_hive_fail_in_time(tmp_path, timeout, expected, w
     assert "swarm_1" in text and "hive       1" in text
 
 
+def _default_sigint():
+    """In the launcher's process, before exec: SIGINT to its default. A shell cannot trap a signal
+    that was ignored when it started, and a suite started as a background job of a
+    non-interactive shell (``make test &``) ignores SIGINT: the test must not depend on that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 @pytest.mark.parametrize("via", VIAS)
 def test_signal_to_the_launcher_stops_every_node(tmp_path, via, sig, code):
@@ -146,7 +153,8 @@ def test_signal_to_the_launcher_stops_every_node(tmp_path, via, sig, code):
     proc = subprocess.Popen(["bash", SCRIPT, "--scenario", SMALL, "--shards", "2", "--out", str(out),
                              "--domain-id", str(allocate_domain_id()), "--budget", "40", "--sorties", "50",
                              "--via", via],
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_default_sigint)
     pids, lines = None, []
     try:
         for line in proc.stdout:

@@ -40,6 +40,14 @@ and gradients are bit-identical to the stored version (checked in the tests).
 ``checkpoint="auto"`` (default) stores when the stored pass fits in
 :data:`STORE_BYTES` and checkpoints otherwise.
 
+Fast kernel on big grids: when the model's Euler kernel is the tiled one
+(:func:`hive_supervisor.macro.integrators.use_tiled`: ``kernel="auto"`` on grids of at least
+:data:`hive_supervisor.macro.integrators.TILED_MIN_CELLS` padded cells, or
+``kernel="tiled"``), the stored forward pass, the checkpointed forward pass and every
+recomputed segment run :func:`hive_supervisor.macro._tiled.euler_tiled` (temporally
+blocked over the active box, the same per-cell arithmetic): visits and gradients are
+bit-identical to the plain kernels' (tested). The backward sweep is unchanged.
+
 The cost of one gradient is about four forward evaluations (:data:`GRADIENT_COST`; five
 with checkpointing, but the budget unit stays the same so that results do not depend on it).
 The continuous parameters are ordered ``[v, D, k_hov (1 shared or Q per row), x_B, y_B]``
@@ -263,11 +271,14 @@ if _nb is not None:
             L0, L1 = L1, L0
         L[:, :, :] = L0
 
-    def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None):
+    def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None, tiled=False, flush=False):
         C = np.ascontiguousarray(np.stack([a, cW, cE, cS, cN, kf, kh]))
         if F is None or F.shape != (n_steps,) + a.shape:
             F = np.empty((n_steps,) + a.shape)
-        acc = _forward_store_c(C, np.ascontiguousarray(fly0), n_steps, F)
+        if tiled or flush:
+            acc = _tiled_forward(C, np.stack([fly0, np.zeros_like(fly0)]), n_steps, flush, F=F)
+        else:
+            acc = _forward_store_c(C, np.ascontiguousarray(fly0), n_steps, F)
         return F, acc
 
     def _backward_nb(a, cW, cE, cS, cN, kf, kh, F, gk):
@@ -276,6 +287,18 @@ if _nb is not None:
 else:  # pragma: no cover
     _forward_store_nb = _forward_store_py
     _backward_nb = _backward_py
+
+
+def _tiled_forward(C, S_init, n_steps, flush, F=None, CK=None, K=1):
+    """:func:`hive_supervisor.macro._tiled.euler_tiled` from ``S_init`` (not modified): fills
+    ``F[n]`` (interior) with ``fly_n`` if given, the checkpoints ``CK[k]`` = state at step
+    ``k K`` if given; returns the sum of the flying populations (padded grid)."""
+    from .macro import _tiled
+    shape = C.shape[1:]
+    F = np.zeros((0,) + shape) if F is None else F
+    CK = np.zeros((0, 2) + shape) if CK is None else CK
+    S = np.array(S_init, dtype=float, order="C", copy=True)
+    return _tiled.euler_tiled(C, S, int(n_steps), _tiled.wavefront_depth(shape[1]), bool(flush), F, 0, CK, int(K))
 
 
 # ------------------------------------------------------------------------------------
@@ -319,8 +342,18 @@ class SortieAdjoint:
     # -------------------------------------------------------------------------------
     def _kernels(self):
         if self.backend == "numba":
-            return _forward_store_nb, _backward_nb
+            tiled, flush = self._tiled(), bool(getattr(self.model, "flush_subnormals", False))
+            fwd = lambda *a, **k: _forward_store_nb(*a, tiled=tiled, flush=flush, **k)  # noqa: E731
+            return fwd, _backward_nb
         return _forward_store_py, _backward_py
+
+    def _tiled(self) -> bool:
+        """Whether the forward passes run the tiled kernel (the model's ``kernel`` choice on
+        its padded grid; see :func:`hive_supervisor.macro.integrators.use_tiled`)."""
+        from .macro.integrators import use_tiled
+        m = self.model
+        return self.backend == "numba" and use_tiled((m.ny + 2, m.nx + 2), getattr(m, "kernel", "auto"),
+                                                     bool(getattr(m, "flush_subnormals", False)))
 
     def _setup(self, params):
         m = self.model
@@ -387,7 +420,10 @@ class SortieAdjoint:
             S_init = np.zeros((2,) + fly0.shape)
             S_init[0] = fly0
             CK = np.empty(((n_steps + K - 1) // K, 2) + fly0.shape)
-            acc_pad = _forward_ckpt_c(C, S_init, n_steps, K, CK)
+            if self._tiled():
+                acc_pad = _tiled_forward(C, S_init, n_steps, getattr(m, "flush_subnormals", False), CK=CK, K=K)
+            else:
+                acc_pad = _forward_ckpt_c(C, S_init, n_steps, K, CK)
             acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
             visits = m.aggregate(dt * st.k_hov * acc)
             return visits, (p, st, dt, coeffs, ("checkpoints", C, CK, K, n_steps), acc)
@@ -421,9 +457,13 @@ class SortieAdjoint:
             L = np.zeros((2,) + a.shape)
             P = np.zeros((6,) + a.shape)
             Fseg = np.empty((K,) + a.shape)
+            tiled, flush = self._tiled(), bool(getattr(m, "flush_subnormals", False))
             for seg in range(CK.shape[0] - 1, -1, -1):
                 ns = min(K, n_steps - seg * K)
-                _segment_c(C, CK[seg], ns, Fseg)
+                if tiled:
+                    _tiled_forward(C, CK[seg], ns, flush, F=Fseg[:ns])
+                else:
+                    _segment_c(C, CK[seg], ns, Fseg)
                 _backward_seg_c(C, Fseg, ns, gk, L, P)
         else:
             P = bwd(a, cW, cE, cS, cN, kf, kh, F, gk)

@@ -42,6 +42,47 @@ from scipy.sparse.linalg import expm_multiply
 
 INTEGRATORS = ("euler", "expm")
 BACKENDS = ("auto", "numpy", "numba")
+KERNELS = ("auto", "plain", "tiled")
+"""The compiled Euler kernels of one parameter set (numba backend): ``"plain"``
+(:func:`hive_supervisor.macro._kernels.euler_single`, every cell every step), ``"tiled"``
+(:func:`hive_supervisor.macro._tiled.euler_tiled`: temporally blocked row wavefront over the
+active box, bit-identical) and ``"auto"`` (tiled on grids of at least :data:`TILED_MIN_CELLS`
+padded cells, plain below)."""
+
+TILED_MIN_CELLS = 4096
+"""``kernel="auto"``: the smallest padded grid ``(ny+2)(nx+2)`` run by the tiled kernel. Below
+it (the paper's field: 37 x 27 = 999 cells) state and coefficients fit in the L2 cache anyway
+and the plain kernel is used; field-16x (142 x 102) and field-100x (352 x 252) run tiled. Both
+kernels give bit-identical results, so the threshold changes only the speed."""
+
+
+def use_tiled(shape, kernel: str = "auto", flush: bool = False) -> bool:
+    """Whether a padded grid of ``shape`` (ny+2, nx+2) runs the tiled kernel under ``kernel``
+    (one of :data:`KERNELS`); ``flush`` (subnormals flushed) needs the tiled kernel."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel {kernel!r}: expected one of {', '.join(KERNELS)}")
+    if flush:
+        if kernel == "plain":
+            raise ValueError("flush_subnormals needs the tiled kernel (kernel 'auto' or 'tiled')")
+        return True
+    if kernel == "auto":
+        return int(shape[0]) * int(shape[1]) >= TILED_MIN_CELLS
+    return kernel == "tiled"
+
+
+def euler_kernel(C, S, n_steps: int, kernel: str = "auto", flush: bool = False):
+    """``n_steps`` Euler steps of eq. (13) on one parameter set by the compiled kernel
+    :func:`use_tiled` picks: ``C`` (7, ny+2, nx+2) packed coefficients of
+    :func:`euler_coefficients`, ``S`` (2, ny+2, nx+2) = (fly, hover) overwritten with the
+    final state; returns ``acc`` (ny+2, nx+2), the sum of fly over the steps."""
+    if use_tiled(S.shape[1:], kernel, flush):
+        from . import _tiled
+        F0 = np.zeros((0,) + S.shape[1:])
+        CK0 = np.zeros((0,) + S.shape)
+        return _tiled.euler_tiled(C, S, int(n_steps), _tiled.wavefront_depth(S.shape[2]), bool(flush),
+                                  F0, 0, CK0, 1)
+    from . import _kernels as kern
+    return kern.euler_single(C, S, n_steps)
 
 
 def numba_available() -> bool:
@@ -149,13 +190,13 @@ def run_euler_numpy(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate=0.0):
     return s[:m].copy(), s[m:].copy(), acc
 
 
-def run_euler_numba(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate=0.0):
-    """:func:`run_euler_numpy` by the compiled stencil kernel (one parameter set)."""
-    from . import _kernels as kern
+def run_euler_numba(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate=0.0, *, kernel="auto", flush=False):
+    """:func:`run_euler_numpy` by the compiled stencil kernel (one parameter set; ``kernel``
+    and ``flush`` as in :func:`euler_kernel`)."""
     C = np.stack(euler_coefficients(grid, stencil, k_fly, dt, failure_rate))      # (7, ny+2, nx+2)
     S = np.zeros((2,) + C.shape[1:])
     S[0, 1:-1, 1:-1] = fly0.reshape(grid.ny, grid.nx)
-    acc = kern.euler_single(C, S, n_steps)
+    acc = euler_kernel(C, S, n_steps, kernel, flush)
     cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
     hov = S[1]
     if failure_rate > 0:          # the kernel's hover variable is the population / s
@@ -171,7 +212,8 @@ chunks of 16 sets through the 16-wide kernel (its working set, ~1.5 MB at the pa
 machine); on larger grids every set is a single call."""
 
 
-def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1, failure_rate=0.0) -> np.ndarray:
+def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1, failure_rate=0.0, *,
+                          kernel="auto", flush=False) -> np.ndarray:
     """``acc`` (m, B) of :func:`run_euler_numba` for each stencil, all from ``fly0`` (m,).
 
     Work items run on ``threads`` threads (the kernels release the GIL), handed out one
@@ -183,7 +225,9 @@ def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1, f
     Both kernels evaluate each cell's update by the same expression, so the result is
     bit-identical to the single calls (checked in the tests) and does not depend on the
     thread count. A work item builds its coefficients just before its call
-    (:func:`euler_coefficients` with ``failure_rate``).
+    (:func:`euler_coefficients` with ``failure_rate``). A single call runs the kernel
+    :func:`euler_kernel` picks (``kernel``, ``flush``: the tiled one on big grids, also
+    bit-identical); with ``flush`` there are no 16-wide chunks.
     """
     from . import _kernels as kern
     B = len(stencils)
@@ -194,7 +238,7 @@ def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1, f
     out = np.empty((grid.size, B))
     nb_ = kern.BATCH
     threads = max(1, int(threads))
-    n_chunks = B // nb_ if ny2 * nx2 <= CHUNK_MAX_CELLS else 0
+    n_chunks = B // nb_ if ny2 * nx2 <= CHUNK_MAX_CELLS and not flush else 0
     if n_chunks < threads:       # too few chunks to keep every thread busy: single calls
         n_chunks = 0
     items = [list(range(c * nb_, (c + 1) * nb_)) for c in range(n_chunks)]
@@ -206,7 +250,7 @@ def run_euler_numba_batch(grid, stencils, k_fly, fly0, n_steps, dt, threads=1, f
             C = np.stack(euler_coefficients(grid, stencils[b], k_fly, dt, failure_rate))
             S = np.zeros((2, ny2, nx2))
             S[0] = fly0_pad
-            acc = kern.euler_single(C, S, n_steps)
+            acc = euler_kernel(C, S, n_steps, kernel, flush)
             out[:, b] = acc[1:-1, 1:-1].reshape(-1)
             return
         C = np.empty((7, ny2, nx2, nb_))

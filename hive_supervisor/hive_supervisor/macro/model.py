@@ -22,7 +22,7 @@ from bee_agent.params import SortieParams
 
 from .assembly import rate_matrix
 from .grid import CellGrid, build_grid
-from .integrators import (BACKENDS, INTEGRATORS, euler_coefficients, euler_step_matrix, numba_available,
+from .integrators import (BACKENDS, INTEGRATORS, KERNELS, euler_coefficients, euler_step_matrix, numba_available,
                           positivity_substeps, run_euler_numba, run_euler_numba_batch,
                           run_euler_numba_batch_padded, run_euler_numpy,
                           run_expm)
@@ -130,11 +130,26 @@ class MacroModel:
         robot does not fail before its sortie ends (``min(tau, t_s)``, the flight home
         neglected): weight ``sum_{m>=n} (S_m - S_{m+1}) e^{-lambda t_{m+1}} + S_N e^{-lambda t_s}``.
         Runs by sparse products (numpy), two passes; no adjoint (the planner does not use it).
+    kernel : str
+        The compiled Euler kernel of the numba backend, one of
+        :data:`hive_supervisor.macro.integrators.KERNELS`: ``"auto"`` (default: the tiled,
+        temporally blocked kernel over the active box on grids of at least
+        :data:`hive_supervisor.macro.integrators.TILED_MIN_CELLS` padded cells -- field-16x
+        and field-100x -- the plain one below), ``"plain"`` or ``"tiled"``. Every choice
+        gives bit-identical results (same per-cell arithmetic of eq. 13; tested); only the
+        speed differs. :class:`hive_supervisor.gradient.SortieAdjoint` uses the same kernel
+        for its forward and recomputed segments.
+    flush_subnormals : bool
+        Not the default (False). True zeroes every fly/hover population below the smallest
+        normal double (2.2e-308) in magnitude after each Euler step (numba backend, tiled
+        kernel; the numpy backend ignores it), so that the spreading front carries no
+        subnormal numbers (slow arithmetic on some CPUs) and the active box stays smaller.
+        Changes results by less than 1e-300 (tested; at the fields measured not at all).
     """
 
     def __init__(self, layout, *, k_fly, sortie_duration, dt, scheme="paper", integrator="euler",
                  drift=(0.0, 0.0), backend="auto", boundary_loss=True, refine=2, threads=None, boundary=None,
-                 accurate_options=None, failure_rate=0.0, battery=None):
+                 accurate_options=None, failure_rate=0.0, battery=None, kernel="auto", flush_subnormals=False):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
         if integrator not in INTEGRATORS:
@@ -158,6 +173,12 @@ class MacroModel:
         elif backend == "numba" and not numba_available():
             raise ImportError("backend='numba' requested but numba is not importable")
         self.backend = backend
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel {kernel!r}: expected one of {', '.join(KERNELS)}")
+        self.flush_subnormals = bool(flush_subnormals)
+        if self.flush_subnormals and kernel == "plain":
+            raise ValueError("flush_subnormals needs the tiled kernel (kernel 'auto' or 'tiled')")
+        self.kernel = kernel
         self.threads = max(1, int(threads if threads is not None else (os.cpu_count() or 1)))
         if scheme == "accurate":
             self.boundary = "unbounded" if boundary is None else boundary
@@ -276,9 +297,13 @@ class MacroModel:
         nsub = self.substeps(params)
         n_steps = self._euler_steps(t) * nsub
         dt = self.dt / nsub
-        run = run_euler_numba if self.backend == "numba" else run_euler_numpy
-        fly, hov, acc = (run(self.grid, st, self.k_fly, fly0, n_steps, dt, lam) if lam > 0
-                         else run(self.grid, st, self.k_fly, fly0, n_steps, dt))
+        if self.backend == "numba":
+            kw = {"kernel": self.kernel, "flush": self.flush_subnormals}
+            fly, hov, acc = (run_euler_numba(self.grid, st, self.k_fly, fly0, n_steps, dt, lam, **kw) if lam > 0
+                             else run_euler_numba(self.grid, st, self.k_fly, fly0, n_steps, dt, **kw))
+        else:
+            fly, hov, acc = (run_euler_numpy(self.grid, st, self.k_fly, fly0, n_steps, dt, lam) if lam > 0
+                             else run_euler_numpy(self.grid, st, self.k_fly, fly0, n_steps, dt))
         return fly, hov, dt * st.k_hov * acc, float(dt * st.loss @ acc), n_steps
 
     # ------------------------------------------------------------------ public API
@@ -418,12 +443,13 @@ class MacroModel:
         run = run_euler_numba_batch_padded if padded else run_euler_numba_batch
         if self.failure_rate > 0 and padded:
             raise ValueError("the padded batch kernel (benchmark only) has no failure_rate")
+        kw = {} if padded else {"kernel": self.kernel, "flush": self.flush_subnormals}
         if self.failure_rate > 0:
             acc = run(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
-                      threads=self.threads, failure_rate=self.failure_rate)
+                      threads=self.threads, failure_rate=self.failure_rate, **kw)
         else:
             acc = run(self.grid, sts, self.k_fly, self.initial_fly(n_robots), n_steps, dt,
-                      threads=self.threads)                  # (M_int, B)
+                      threads=self.threads, **kw)                  # (M_int, B)
         kh = np.stack([st.k_hov for st in sts], axis=-1)
         vis = (dt * kh * acc).T
         if self.refine == 1 and self.grid.uniform:

@@ -170,10 +170,10 @@ def test_all_zero_state_stays_zero():
 # ------------------------------------------------------------------------------- the choice
 def test_automatic_choice_threshold():
     from hive_supervisor.macro.integrators import TILED_MIN_CELLS, use_tiled
-    assert TILED_MIN_CELLS == 4096
-    assert not use_tiled((27, 37))                       # the paper's field: plain
-    assert use_tiled((102, 142)) and use_tiled((252, 352))   # field-16x, field-100x: tiled
-    assert use_tiled((64, 64)) and not use_tiled((63, 65))   # 4096 and 4095 padded cells
+    assert TILED_MIN_CELLS == 40000
+    assert not use_tiled((27, 37)) and not use_tiled((102, 142))   # the paper's field, field-16x: plain
+    assert use_tiled((252, 352))                                   # field-100x: tiled
+    assert use_tiled((200, 200)) and not use_tiled((199, 201))     # 40000 and 39999 padded cells
     assert use_tiled((27, 37), "tiled") and not use_tiled((252, 352), "plain")
     assert use_tiled((27, 37), "auto", flush=True)
     with pytest.raises(ValueError, match="kernel"):
@@ -185,17 +185,18 @@ def test_automatic_choice_threshold():
 
 
 def test_auto_runs_the_tiled_kernel_on_big_grids(monkeypatch):
-    """kernel='auto' reaches the tiled kernel on field-16x and the plain one on the paper's field."""
+    """kernel='auto' reaches the tiled kernel on field-100x and the plain one on field-16x and the
+    paper's field (one second simulated)."""
     from hive_supervisor.macro import _kernels, _tiled
     calls = []
     real_t, real_p = _tiled.euler_tiled, _kernels.euler_single
     monkeypatch.setattr(_tiled, "euler_tiled", lambda *a: calls.append("tiled") or real_t(*a))
     monkeypatch.setattr(_kernels, "euler_single", lambda *a: calls.append("plain") or real_p(*a))
-    for name, want in (("uniform", "plain"), ("field-16x", "tiled")):
+    for name, want in (("uniform", "plain"), ("field-16x", "plain"), ("field-100x", "tiled")):
         sc = load_scenario(name)
         m = MacroModel.from_scenario(sc, threads=1)
         calls.clear()
-        m.sortie_visits(m._params(SortieParams(4.0, 4.0, 0.7, -20.0, sc.layout.height / 2, 2)), 100)
+        m.simulate(m._params(SortieParams(4.0, 4.0, 0.7, -20.0, sc.layout.height / 2, 2)), 100, t=1.0)
         assert calls == [want], name
 
 
@@ -218,13 +219,13 @@ def test_model_results_identical_for_every_kernel(uniform, scheme):
 
 
 def test_model_field_16x_identical_and_flush(tmp_path):
-    """field-16x: auto (tiled) == plain bit for bit for a batch; flush_subnormals within 1e-300."""
+    """field-16x: tiled == plain bit for bit for a batch; flush_subnormals within 1e-300."""
     from hive_supervisor.bench_macro import _random_params
     sc = load_scenario("field-16x")
     plist = _random_params(sc, 2, seed=4)
     n = sc.swarm.robots
     plain = MacroModel.from_scenario(sc, kernel="plain", threads=2).sortie_visits_batch(plist, n)
-    auto = MacroModel.from_scenario(sc, threads=2).sortie_visits_batch(plist, n)
+    auto = MacroModel.from_scenario(sc, threads=2, kernel="tiled").sortie_visits_batch(plist, n)
     assert _same(auto, plain)
     fl = MacroModel.from_scenario(sc, threads=2, flush_subnormals=True).sortie_visits_batch(plist, n)
     assert np.max(np.abs(fl - plain)) < 1e-300
@@ -289,14 +290,14 @@ def test_adjoint_with_tiled_kernel_equals_plain_and_finite_differences(uniform):
         assert g[k] == pytest.approx(fd, rel=2e-4, abs=1e-7 * (1 + abs(fd))), (k, g[k], fd)
 
 
-def test_adjoint_field_16x_auto_equals_plain():
-    """field-16x (checkpointed under 'auto', tiled): visits and gradient equal the plain path's."""
+def test_adjoint_field_16x_tiled_equals_plain():
+    """field-16x (checkpointed under 'auto'), tiled: visits and gradient equal the plain path's."""
     from hive_supervisor.bench_macro import _random_params
     from hive_supervisor.gradient import SortieAdjoint, surrogate
     sc = load_scenario("field-16x")
     n = sc.swarm.robots
     mp = MacroModel.from_scenario(sc, kernel="plain")
-    ma = MacroModel.from_scenario(sc)
+    ma = MacroModel.from_scenario(sc, kernel="tiled")
     p = ma._params(_random_params(sc, 1, seed=8)[0])
     _, dS = surrogate("f2", mp.sortie_visits(p, n), sc.layout.target_visits_per_cell, width=5.0)
     a_plain, a_auto = SortieAdjoint(mp, n), SortieAdjoint(ma, n)

@@ -213,6 +213,129 @@ def bench_planning(*, scenario="wind", sorties=3, budget=1500, time_limit=1.0, s
     return rows
 
 
+# ------------------------------------------------------------------------------------
+# issue 13 items 1-3: the tiled kernel on big fields, the adjoint, optimize
+# ------------------------------------------------------------------------------------
+def _interleaved(fns: dict, repeats: int) -> dict:
+    """Minimum wall and CPU seconds of each callable of ``fns``, run interleaved (one of each
+    per round, after a warm-up round) so that a change of machine load hits every case alike."""
+    for fn in fns.values():
+        fn()
+    best = {k: [float("inf"), float("inf")] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            best[k][0] = min(best[k][0], time.perf_counter() - t0)
+            best[k][1] = min(best[k][1], time.process_time() - c0)
+    return best
+
+
+def bench_kernels(*, scenarios=("uniform", "field-16x", "field-100x"), repeats=3) -> list:
+    """One macro sortie (paper scheme, numba, one thread) per field with the plain kernel
+    (``kernel="plain"``, the old path) beside the tiled one (``kernel="tiled"``) and
+    ``flush_subnormals=True``, interleaved in this process; checks the tiled visits equal
+    the plain ones bit for bit and reports the flushed ones' largest difference."""
+    from field_world.scenario import load_scenario
+    from .macro.integrators import use_tiled
+
+    rows = []
+    for name in scenarios:
+        sc = load_scenario(name)
+        n = sc.swarm.robots
+        mk = lambda **kw: MacroModel.from_scenario(sc, threads=1, **kw)  # noqa: E731
+        models = {"plain": mk(kernel="plain"), "tiled": mk(kernel="tiled"), "flush": mk(flush_subnormals=True)}
+        p = models["plain"]._params(_random_params(sc, 1, seed=3)[0])
+        v = {k: m.sortie_visits(p, n) for k, m in models.items()}
+        t = _interleaved({k: (lambda m=m: m.sortie_visits(p, n)) for k, m in models.items()}, repeats)
+        rows.append({"case": f"{name}: one macro sortie", "cells": sc.layout.num_cells,
+                     "auto": "tiled" if use_tiled((models["plain"].ny + 2, models["plain"].nx + 2)) else "plain",
+                     "plain_s": t["plain"][0], "tiled_s": t["tiled"][0], "flush_s": t["flush"][0],
+                     "plain_cpu_s": t["plain"][1], "tiled_cpu_s": t["tiled"][1], "flush_cpu_s": t["flush"][1],
+                     "ratio": t["plain"][0] / t["tiled"][0],
+                     "bit_identical": bool(np.array_equal(v["tiled"].view(np.int64), v["plain"].view(np.int64))),
+                     "flush_max_diff": float(np.max(np.abs(v["flush"] - v["plain"])))})
+    return rows
+
+
+def bench_gradients(*, scenarios=("field-16x", "field-100x"), repeats=1) -> list:
+    """One adjoint gradient (:class:`hive_supervisor.gradient.SortieAdjoint`, ``checkpoint="auto"``:
+    checkpointed on these fields) with the plain kernels beside the tiled forward/recompute,
+    interleaved; checks visits and gradient are bit-identical; the state's memory."""
+    from field_world.scenario import load_scenario
+    from .gradient import SortieAdjoint, surrogate
+
+    rows = []
+    for name in scenarios:
+        sc = load_scenario(name)
+        n = sc.swarm.robots
+        mp = MacroModel.from_scenario(sc, threads=1, kernel="plain")
+        mt = MacroModel.from_scenario(sc, threads=1, kernel="tiled")
+        p = mp._params(_random_params(sc, 1, seed=3)[0])
+        _, dS = surrogate("f2", mp.sortie_visits(p, n), sc.layout.target_visits_per_cell, width=5.0)
+        ap, at = SortieAdjoint(mp, n), SortieAdjoint(mt, n)
+        gp, gt = ap.value_and_grad(p, dS), at.value_and_grad(p, dS)
+        t = _interleaved({"plain": lambda: ap.value_and_grad(p, dS), "tiled": lambda: at.value_and_grad(p, dS)},
+                         repeats)
+        T = mp.steps_per_sortie
+        K = at.segment_length(T)
+        grids = T if K == 0 else 2 * (-(-T // K)) + K
+        rows.append({"case": f"{name}: one adjoint gradient", "plain_s": t["plain"][0], "tiled_s": t["tiled"][0],
+                     "plain_cpu_s": t["plain"][1], "tiled_cpu_s": t["tiled"][1],
+                     "ratio": t["plain"][0] / t["tiled"][0],
+                     "state_mib": grids * (mp.nx + 2) * (mp.ny + 2) * 8 / 2 ** 20,
+                     "bit_identical": bool(np.array_equal(gp[0], gt[0]) and np.array_equal(gp[1], gt[1]))})
+    return rows
+
+
+def bench_optimize(*, scenario="field-16x", extra=(), timeout=3600) -> dict:
+    """``pollinate optimize --scenario SCENARIO`` with the default budget and optimiser (adjoint),
+    no micro validation (``--validation-runs 0``, ``--no-plots``), in a child process: wall
+    seconds and the child's peak resident memory (``ru_maxrss`` of ``os.wait4``)."""
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+
+    out = tempfile.mkdtemp(prefix="bench-optimize-")
+    exe = shutil.which("pollinate") or os.path.join(os.path.dirname(sys.executable), "pollinate")
+    cmd = [exe, "optimize", "--scenario", scenario, "--validation-runs", "0", "--no-plots", "--out", out, *extra]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, ru = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    err = proc.stderr.read().decode(errors="replace")[-500:] if proc.returncode else ""
+    shutil.rmtree(out, ignore_errors=True)
+    return {"case": f"{scenario}: pollinate optimize (default budget, no validation)", "wall_s": wall,
+            "peak_rss_mib": ru.ru_maxrss / 1024.0, "cpu_s": ru.ru_utime + ru.ru_stime, "returncode": proc.returncode,
+            "error": err}
+
+
+def format_big_tables(kernels, gradients, optimize) -> str:
+    """The rows of :func:`bench_kernels`, :func:`bench_gradients`, :func:`bench_optimize` as text."""
+    out = []
+    if kernels:
+        out.append(f"{'macro sortie (1 thread)':<32} {'cells':>6} {'plain s':>8} {'tiled s':>8} {'ratio':>6} "
+                   f"{'flush s':>8} {'cpu plain/tiled':>16}  identical  flush diff")
+        for r in kernels:
+            out.append(f"{r['case']:<32} {r['cells']:6d} {r['plain_s']:8.3f} {r['tiled_s']:8.3f} {r['ratio']:5.2f}x "
+                       f"{r['flush_s']:8.3f} {r['plain_cpu_s']:7.3f}/{r['tiled_cpu_s']:.3f}  "
+                       f"{str(r['bit_identical']):>9}  {r['flush_max_diff']:.1e}")
+    if gradients:
+        out.append("")
+        out.append(f"{'adjoint gradient (ckpt auto)':<32} {'plain s':>8} {'tiled s':>8} {'ratio':>6} {'state MiB':>10}"
+                   f"  identical")
+        for r in gradients:
+            out.append(f"{r['case']:<32} {r['plain_s']:8.2f} {r['tiled_s']:8.2f} {r['ratio']:5.2f}x "
+                       f"{r['state_mib']:10.0f}  {r['bit_identical']}")
+    for r in optimize or ():
+        out.append("")
+        out.append(f"{r['case']}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, peak RSS {r['peak_rss_mib']:.0f} MiB"
+                   + ("" if r["returncode"] == 0 else f"  FAILED ({r['returncode']}): {r['error']}"))
+    return "\n".join(out)
+
+
 def format_scale_tables(batches, fields, planning) -> str:
     """The rows of :func:`bench_batches`, :func:`bench_fields` and :func:`bench_planning` as text."""
     out = []

@@ -42,8 +42,8 @@ and gradients are bit-identical to the stored version (checked in the tests).
 
 Fast kernel on big grids: when the model's Euler kernel is the tiled one
 (:func:`hive_supervisor.macro.integrators.use_tiled`: ``kernel="auto"`` on grids of at least
-:data:`hive_supervisor.macro.integrators.TILED_MIN_CELLS` padded cells, or
-``kernel="tiled"``), the stored forward pass, the checkpointed forward pass and every
+:data:`hive_supervisor.macro.integrators.TILED_MIN_CELLS` padded cells -- field-100x --
+or ``kernel="tiled"``), the stored forward pass, the checkpointed forward pass and every
 recomputed segment run :func:`hive_supervisor.macro._tiled.euler_tiled` (temporally
 blocked over the active box, the same per-cell arithmetic): visits and gradients are
 bit-identical to the plain kernels' (tested). The backward sweep is unchanged.

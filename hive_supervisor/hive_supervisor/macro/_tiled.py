@@ -62,21 +62,38 @@ def wavefront_depth(nx2: int) -> int:
 
 @nb.njit(inline="always", fastmath=True)
 def _row(C, Sp, Sn, acc, iy, x0, x1, flush):  # pragma: no cover - compiled
-    # the cell update of _kernels._euler_rows (B = 1), the same expression
-    for q in range(x0, x1 + 1):
+    # The cell update of _kernels._euler_rows (B = 1), the same expression. Column indices are
+    # unsigned so that numba emits no negative-index wraparound select, which would keep LLVM
+    # from vectorising the loop (x0 >= 1, so q - 1 >= 0).
+    n = x1 - x0 + 1
+    for i in range(n):
+        q = nb.uint64(x0 + i)
+        qw = nb.uint64(x0 + i - 1)
+        qe = nb.uint64(x0 + i + 1)
         f = Sp[0, iy, q]
         h = Sp[1, iy, q]
-        Sn[0, iy, q] = (C[0, iy, q] * f + C[1, iy, q] * Sp[0, iy, q - 1] + C[2, iy, q] * Sp[0, iy, q + 1]
+        Sn[0, iy, q] = (C[0, iy, q] * f + C[1, iy, q] * Sp[0, iy, qw] + C[2, iy, q] * Sp[0, iy, qe]
                         + C[3, iy, q] * Sp[0, iy - 1, q] + C[4, iy, q] * Sp[0, iy + 1, q] + C[5, iy, q] * h)
         Sn[1, iy, q] = h - C[5, iy, q] * h + C[6, iy, q] * f
-    for q in range(x0, x1 + 1):
+    for i in range(n):
+        q = nb.uint64(x0 + i)
         acc[iy, q] += Sp[0, iy, q]
     if flush:
-        for q in range(x0, x1 + 1):
-            if abs(Sn[0, iy, q]) < TINY:
-                Sn[0, iy, q] = 0.0
-            if abs(Sn[1, iy, q]) < TINY:
-                Sn[1, iy, q] = 0.0
+        # a pass of its own: fused into the loop above, LLVM contracts the update differently
+        # (fastmath) and the unflushed values would change in their last bits
+        for i in range(n):
+            q = nb.uint64(x0 + i)
+            u = Sn[0, iy, q]
+            v = Sn[1, iy, q]
+            Sn[0, iy, q] = u if abs(u) >= TINY else 0.0
+            Sn[1, iy, q] = v if abs(v) >= TINY else 0.0
+
+
+@nb.njit(inline="always")
+def _copy_row(src, dst, iy, nx2):  # pragma: no cover - compiled
+    for i in range(nx2 - 2):
+        q = nb.uint64(1 + i)
+        dst[iy, q] = src[iy, q]
 
 
 @nb.njit(inline="always")
@@ -135,13 +152,11 @@ def _block(C, S0, S1, acc, s, T, y0, y1, x0, x1, ny2, nx2, flush, F, f_off):  # 
             if n % 2 == 0:
                 _row(C, S0, S1, acc, r, rx0, rx1, flush)
                 if F.shape[0] > 0:
-                    for q in range(1, nx2 - 1):
-                        F[n - f_off, r, q] = S0[0, r, q]
+                    _copy_row(S0[0], F[n - f_off], r, nx2)
             else:
                 _row(C, S1, S0, acc, r, rx0, rx1, flush)
                 if F.shape[0] > 0:
-                    for q in range(1, nx2 - 1):
-                        F[n - f_off, r, q] = S1[0, r, q]
+                    _copy_row(S1[0], F[n - f_off], r, nx2)
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)

@@ -49,11 +49,15 @@ KERNELS = ("auto", "plain", "tiled")
 active box, bit-identical) and ``"auto"`` (tiled on grids of at least :data:`TILED_MIN_CELLS`
 padded cells, plain below)."""
 
-TILED_MIN_CELLS = 4096
-"""``kernel="auto"``: the smallest padded grid ``(ny+2)(nx+2)`` run by the tiled kernel. Below
-it (the paper's field: 37 x 27 = 999 cells) state and coefficients fit in the L2 cache anyway
-and the plain kernel is used; field-16x (142 x 102) and field-100x (352 x 252) run tiled. Both
-kernels give bit-identical results, so the threshold changes only the speed."""
+TILED_MIN_CELLS = 40000
+"""``kernel="auto"``: the smallest padded grid ``(ny+2)(nx+2)`` run by the tiled kernel (96 bytes
+of state, coefficients and sums per cell: 3.7 MB, about half this machine's 8 MB L3). Measured
+on the 2-core machine (``pollinate bench --big``): on field-100x (352 x 252 = 88704 padded cells,
+8.1 MB, streamed from memory every step by the plain kernel) the tiled kernel is 1.7x faster;
+on field-16x (142 x 102 = 14484, 1.4 MB, L3-resident) and the paper's field (999) it is 1.2x and
+2x slower (its per-row overhead: short rows, the rows of ``depth`` steps in flight), so those
+run the plain kernel. Both kernels give bit-identical results: the threshold changes only the
+speed."""
 
 
 def use_tiled(shape, kernel: str = "auto", flush: bool = False) -> bool:

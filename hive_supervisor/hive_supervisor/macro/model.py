@@ -134,8 +134,8 @@ class MacroModel:
         The compiled Euler kernel of the numba backend, one of
         :data:`hive_supervisor.macro.integrators.KERNELS`: ``"auto"`` (default: the tiled,
         temporally blocked kernel over the active box on grids of at least
-        :data:`hive_supervisor.macro.integrators.TILED_MIN_CELLS` padded cells -- field-16x
-        and field-100x -- the plain one below), ``"plain"`` or ``"tiled"``. Every choice
+        :data:`hive_supervisor.macro.integrators.TILED_MIN_CELLS` padded cells -- field-100x;
+        the plain one below, e.g. field-16x and the paper's field), ``"plain"`` or ``"tiled"``. Every choice
         gives bit-identical results (same per-cell arithmetic of eq. 13; tested); only the
         speed differs. :class:`hive_supervisor.gradient.SortieAdjoint` uses the same kernel
         for its forward and recomputed segments.

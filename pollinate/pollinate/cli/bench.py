@@ -20,12 +20,27 @@ def add_parser(sub):
                         "closed-loop planning per sortie on wind (today vs reuse_library vs reuse_library + "
                         "plan_time_limit 1 s, budget 1500), and N = 10^6 robots on every core (blocks); "
                         "minutes. With --quick: small sizes (seconds)")
+    p.add_argument("--big", action="store_true",
+                   help="only the big-field cases of issue 13 (no other row): one macro sortie on the uniform, "
+                        "field-16x and field-100x fields with the plain kernel beside the tiled one and "
+                        "flush_subnormals (interleaved, ratio, bit-identity), one adjoint gradient on 16x and 100x "
+                        "(plain vs tiled), `pollinate optimize` on field-16x with the default budget (wall time, "
+                        "peak RSS; --big-optimize-100x adds field-100x) and N = 10^6 micro robots (robot-steps/s "
+                        "per core, 1 and every core); minutes")
+    p.add_argument("--big-optimize-100x", action="store_true",
+                   help="with --big: also `pollinate optimize` on field-100x (about ten minutes or more)")
     p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     p.set_defaults(run=run)
     return p
 
 
 def run(args) -> int:
+    if args.big:
+        out = run_big(quick=args.quick, optimize_100x=args.big_optimize_100x)
+        if args.json:
+            write_json(args.json, out)
+            print(f"wrote {args.json}")
+        return 0
     from hive_supervisor.bench_macro import bench_macro, format_table as macro_table
     from swarm_sim.bench_micro import bench_micro, format_table as micro_table
 
@@ -64,3 +79,29 @@ def run_scale(quick=False) -> dict:
     print(format_blocks_table(blocks))
     print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     return {"batches": batches, "fields": fields, "planning": planning, "micro_blocks": blocks}
+
+
+def run_big(quick=False, optimize_100x=False) -> dict:
+    """The ``--big`` cases (issue 13 targets; printed as they finish); returns their rows."""
+    import datetime
+    import os
+
+    from hive_supervisor.bench_macro import bench_gradients, bench_kernels, bench_optimize, format_big_tables
+    from swarm_sim.bench_micro import bench_blocks, format_blocks_table
+
+    print(f"big-field cases, {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, "
+          f"{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} at the start", flush=True)
+    kernels = bench_kernels(scenarios=("uniform", "field-16x") if quick else ("uniform", "field-16x", "field-100x"),
+                            repeats=1 if quick else 3)
+    print(format_big_tables(kernels, [], []), flush=True)
+    gradients = bench_gradients(scenarios=("field-16x",) if quick else ("field-16x", "field-100x"))
+    print(format_big_tables([], gradients, []), flush=True)
+    optimize = [] if quick else [bench_optimize(scenario="field-16x")]
+    if optimize_100x and not quick:
+        optimize.append(bench_optimize(scenario="field-100x"))
+    print(format_big_tables([], [], optimize), flush=True)
+    blocks = bench_blocks(n_robots=20_000 if quick else 1_000_000, steps=50 if quick else 300)
+    print()
+    print(format_blocks_table(blocks))
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
+    return {"kernels": kernels, "gradients": gradients, "optimize": optimize, "micro_blocks": blocks}

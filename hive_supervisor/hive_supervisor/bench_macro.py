@@ -21,6 +21,12 @@ path vs the old one padded to 16 vs single calls, bit-identity checked),
 (closed-loop planning per sortie: today vs ``reuse_library`` vs ``reuse_library`` +
 ``plan_time_limit``; the macro model stands in for the uploads, so its f1/f2 are the
 planner's own prediction, not the micro swarm's).
+
+The big-field cases of issue 13 (``pollinate bench --big``), old and new path interleaved in
+this process: :func:`bench_kernels` (one sortie, plain vs tiled kernel vs
+``flush_subnormals``, bit-identity checked), :func:`bench_gradients` (one checkpointed
+adjoint gradient, plain vs tiled forward/recompute, bit-identity checked) and
+:func:`bench_optimize` (``pollinate optimize`` in a child process: wall time, peak RSS).
 """
 
 from __future__ import annotations

@@ -90,9 +90,10 @@ def euler_kernel(C, S, n_steps: int, kernel: str = "auto", flush: bool = False):
 
 
 def numba_available() -> bool:
-    """True when the numba kernels import (and compile) in this environment."""
+    """True when the numba kernels (plain and tiled) import in this environment."""
     try:
         from . import _kernels  # noqa: F401
+        from . import _tiled  # noqa: F401
     except Exception:  # pragma: no cover - depends on the environment
         return False
     return True

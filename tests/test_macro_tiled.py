@@ -305,3 +305,13 @@ def test_adjoint_field_16x_tiled_equals_plain():
     v0, g0 = a_plain.value_and_grad(p, dS)
     v1, g1 = a_auto.value_and_grad(p, dS)
     assert _same(v1, v0) and _same(g1, g0)
+
+
+def test_bench_kernels_rows_check_bit_identity():
+    """The benchmark's rows (``pollinate bench --big``) carry the identity checks (no timing
+    is asserted)."""
+    from hive_supervisor.bench_macro import bench_kernels, format_big_tables
+    rows = bench_kernels(scenarios=("uniform",), repeats=1)
+    assert rows[0]["bit_identical"] is True and rows[0]["flush_max_diff"] < 1e-300
+    assert rows[0]["auto"] == "plain"
+    assert "uniform: one macro sortie" in format_big_tables(rows, [], [])

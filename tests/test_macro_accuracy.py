@@ -70,9 +70,9 @@ def test_margin_grid_geometry(uniform):
 
 @pytest.mark.parametrize("refine,scheme", [(1, "upwind-corrected"), (2, "fine")])
 def test_graded_grid_without_margin_reproduces_the_uniform_scheme(uniform, refine, scheme):
-    """The graded finite-volume rates without a margin, at the model's dt, equal the uniform
-    grid's upwind-corrected rates (built independently by rates.transfer_rates)."""
-    opts = AccurateOptions(refine=(refine, refine), time_step=None)
+    """The graded finite-volume rates (the 5-point stencil) without a margin, at the model's dt,
+    equal the uniform grid's upwind-corrected rates (built independently by rates.transfer_rates)."""
+    opts = AccurateOptions(refine=(refine, refine), time_step=None, stencil="5-point")
     acc = MacroModel.from_scenario(uniform, scheme="accurate", boundary="absorbing", accurate_options=opts)
     ref = MacroModel.from_scenario(uniform, scheme=scheme, refine=refine)
     for p in table(2) + table(3):
@@ -130,11 +130,14 @@ def _small_model(sc, **kw):
     return MacroModel(sc.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt, scheme="accurate", **kw)
 
 
-@pytest.mark.parametrize("shared,metric,boundary", [(False, "f2", "unbounded"), (True, "f1", "unbounded"),
-                                                     (False, "f3", "absorbing")])
-def test_accurate_gradient_matches_finite_differences(shared, metric, boundary):
+@pytest.mark.parametrize("shared,metric,boundary,stencil,lam", [
+    (False, "f2", "unbounded", "9-point", 0.0), (True, "f1", "unbounded", "9-point", 0.0),
+    (False, "f3", "absorbing", "9-point", 0.0), (False, "f2", "unbounded", "9-point", 1.0 / 600),
+    (False, "f2", "unbounded", "5-point", 0.0), (False, "f3", "absorbing", "5-point", 0.0)])
+def test_accurate_gradient_matches_finite_differences(shared, metric, boundary, stencil, lam):
     sc = small_scenario()
-    m = _small_model(sc, drift=(0.5, -0.7), boundary=boundary)
+    m = _small_model(sc, drift=(0.5, -0.7), boundary=boundary, accurate_options=AccurateOptions(stencil=stencil),
+                     failure_rate=lam)
     q = sc.layout.num_rows
     k = [0.9] * q if shared else [0.9, 0.6, 1.1]
     p = SortieParams(4.0, 3.5, k, -10.0, 25.0, 2)
@@ -166,6 +169,126 @@ def test_accurate_batch_equals_singles(uniform):
     batch = m.sortie_visits_batch(plist, 1500)
     singles = np.stack([m.sortie_visits(p, 1500) for p in plist])
     np.testing.assert_allclose(batch, singles, rtol=0, atol=1e-10 * singles.max())
+
+
+# ------------------------------------------------------------------------------ the 9-point stencil
+FIVE = AccurateOptions(stencil="5-point")
+
+
+def test_nine_point_is_the_default_and_five_point_an_option(uniform):
+    m = MacroModel.from_scenario(uniform, scheme="accurate")
+    assert m.accurate_options.stencil == "9-point" and m.stencil(table(2)[0]).rates.shape[0] == 8
+    m5 = MacroModel.from_scenario(uniform, scheme="accurate", accurate_options=FIVE)
+    assert m5.stencil(table(2)[0]).rates.shape[0] == 4 and (m5.nx, m5.ny) == (72, 79)
+    with pytest.raises(ValueError, match="stencil"):
+        AccurateOptions(stencil="7-point")
+
+
+@pytest.mark.parametrize("boundary", ["unbounded", "absorbing"])
+def test_nine_point_rates_match_the_local_moments(uniform, boundary):
+    """Every rate >= 0; per cell the first moment of the transfers (rates x centre offsets,
+    computed here from the grid's edges) is the velocity of eq. (1) at the centre (computed
+    independently by bee_agent.velocity); on the even lattice the cross-stream second moment
+    is 2 D wherever the drift jumps leave room for it (the shortfall of the 5-point stencil)."""
+    from bee_agent.velocity import velocity_field
+    from hive_supervisor.macro.ninepoint import neighbours9
+
+    m = MacroModel.from_scenario(uniform, scheme="accurate", boundary=boundary, drift=(0.3, -0.4))
+    g = m.grid
+    xc, yc = 0.5 * (g.edge_x[0] + g.edge_x[1]), 0.5 * (g.edge_y[2] + g.edge_y[3])
+    # centre offsets to the 8 neighbours from the cell edges: distance between centres
+    ix, iy = np.arange(g.size) % g.nx, np.arange(g.size) // g.nx
+    colc = np.array([xc[(iy == 0) & (ix == i)][0] for i in range(g.nx)])
+    rowc = np.array([yc[(ix == 0) & (iy == j)][0] for j in range(g.ny)])
+    hx = g.width[0][:g.nx]
+    hy = np.array([g.width[2][j * g.nx] for j in range(g.ny)])
+    pad_x = np.concatenate([[colc[0] - hx[0]], colc, [colc[-1] + hx[-1]]])     # ghost cells alike
+    pad_y = np.concatenate([[rowc[0] - hy[0]], rowc, [rowc[-1] + hy[-1]]])
+    offs = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1)]
+    for p in table(2) + table(4)[:2] + fidelity.random_sets(uniform, 4, seed=7):
+        st = m.stencil(p)
+        k = st.rates.copy()
+        assert k.min() >= 0.0 and st.loss.min() >= 0.0
+        lost = neighbours9(g) < 0          # transfers beyond the grid went to the loss
+        ox = np.stack([pad_x[ix + 1 + dx] - xc for dx, dy in offs])
+        oy = np.stack([pad_y[iy + 1 + dy] - yc for dx, dy in offs])
+        # field cells whose every transfer is to a neighbour (the margin keeps the 5-point rates)
+        full = ~lost.any(axis=0) & (g.parent >= 0)
+        vx, vy = velocity_field(xc, yc, speed=p.speed, beacon_xy=p.beacon_xy,
+                                switch_x=uniform.layout.switch_x(p.switch_row), wind=(0.3, -0.4))
+        np.testing.assert_allclose((k * ox).sum(axis=0)[full], vx[full], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose((k * oy).sum(axis=0)[full], vy[full], rtol=1e-12, atol=1e-12)
+        mxx, myy, mxy = (k * ox * ox).sum(axis=0), (k * oy * oy).sum(axis=0), (k * ox * oy).sum(axis=0)
+        sp = np.hypot(vx, vy)
+        tx, ty = vx / sp, vy / sp
+        mnn = ty * ty * mxx + tx * tx * myy - 2 * tx * ty * mxy
+        even = full & (np.abs(ox[0] + ox[1]) < 1e-9) & (np.abs(oy[2] + oy[3]) < 1e-9)
+        D = p.diffusion
+        # cross-stream: exactly 2 D on the even lattice unless the drift jumps alone exceed it
+        assert np.all(mnn[even] >= 2 * D * (1 - 1e-9)), p
+        exact = even & (np.abs(mnn - 2 * D) < 1e-9 * D)
+        assert exact.sum() > 0.9 * even.sum(), (p, exact.sum(), even.sum())
+        # along the stream the drift jumps' excess stays (what a positive scheme must add); where
+        # the drift's own along-stream moment is just under 2 D the bracket pairs of n can leave it
+        # a little short (measured >= 0.958 x 2 D on these sets)
+        mtt = tx * tx * mxx + ty * ty * myy + 2 * tx * ty * mxy
+        assert np.all(mtt[even] >= 0.95 * 2 * D)
+
+
+def _padded_five_point(model5):
+    """The model's 5-point stencil as an 8-direction one with zero diagonal rates."""
+    from hive_supervisor.macro.rates import Stencil
+
+    orig = model5.stencil
+
+    def stencil(params):
+        st = orig(params)
+        return Stencil(rates=np.concatenate([st.rates, np.zeros((4, st.rates.shape[1]))]), loss=st.loss,
+                       k_hov=st.k_hov)
+    return stencil
+
+
+@pytest.mark.parametrize("failure_rate", [0.0, 1.0 / 600])
+def test_nine_point_path_with_zero_diagonals_equals_the_five_point_path(monkeypatch, failure_rate):
+    """The 9-point kernels (forward numba and numpy, sparse step matrix, adjoint) on a stencil
+    whose diagonal rates are 0 reproduce the 5-point kernels on the same rates: visits to
+    rounding and the adjoint gradient to 1e-9."""
+    sc = small_scenario()
+    m5 = _small_model(sc, drift=(0.5, -0.7), accurate_options=FIVE, failure_rate=failure_rate)
+    m9 = _small_model(sc, drift=(0.5, -0.7), accurate_options=FIVE, failure_rate=failure_rate)
+    monkeypatch.setattr(m9, "stencil", _padded_five_point(m9))
+    q = sc.layout.num_rows
+    p = SortieParams(4.0, 3.5, [0.9, 0.6, 1.1], -10.0, 25.0, 2)
+    assert m9.stencil(p).rates.shape[0] == 8
+    v5 = m5.sortie_visits(p, 300)
+    np.testing.assert_allclose(m9.sortie_visits(p, 300), v5, rtol=1e-11, atol=1e-11)
+    for backend in ("numpy",):
+        a5 = MacroModel(sc.layout, k_fly=0.2, sortie_duration=30.0, dt=0.05, scheme="accurate",
+                        drift=(0.5, -0.7), accurate_options=FIVE, backend=backend, failure_rate=failure_rate)
+        a9 = MacroModel(sc.layout, k_fly=0.2, sortie_duration=30.0, dt=0.05, scheme="accurate",
+                        drift=(0.5, -0.7), accurate_options=FIVE, backend=backend, failure_rate=failure_rate)
+        monkeypatch.setattr(a9, "stencil", _padded_five_point(a9))
+        np.testing.assert_allclose(a9.sortie_visits(p, 300), a5.sortie_visits(p, 300), rtol=1e-11, atol=1e-11)
+    target = sc.layout.target_visits_per_cell
+    _, dS = surrogate("f2", v5, target, width=3.0)
+    for backend in ("numba", "numpy"):
+        g5 = SortieAdjoint(m5, 300, shared_k_hov=False, backend=backend).value_and_grad(p, dS)[1]
+        g9 = SortieAdjoint(m9, 300, shared_k_hov=False, backend=backend).value_and_grad(p, dS)[1]
+        np.testing.assert_allclose(g9, g5, rtol=1e-9, atol=1e-12 * np.abs(g5).max())
+    g9c = SortieAdjoint(m9, 300, shared_k_hov=False, checkpoint=7).value_and_grad(p, dS)[1]
+    np.testing.assert_allclose(g9c, g5, rtol=1e-9, atol=1e-12 * np.abs(g5).max())
+
+
+def test_nine_point_backends_and_expm_agree(uniform):
+    """numba == numpy (sparse step matrix) to rounding; Euler at the positivity sub-steps within
+    0.5 % (L1) of expm of the same K (eq. 14), assembled by assembly.rate_matrix."""
+    p = table(2)[1]
+    a = MacroModel.from_scenario(uniform, scheme="accurate", backend="numba").simulate(p, 1500)
+    b = MacroModel.from_scenario(uniform, scheme="accurate", backend="numpy").simulate(p, 1500)
+    np.testing.assert_allclose(a.visits, b.visits, rtol=1e-10, atol=1e-9)
+    assert a.lost == pytest.approx(b.lost, rel=1e-9)
+    e = MacroModel.from_scenario(uniform, scheme="accurate", integrator="expm").simulate(p, 1500)
+    assert np.abs(a.visits - e.visits).sum() / e.visits.sum() < 0.005
 
 
 # ------------------------------------------------------------------------------ accuracy (system)
@@ -231,3 +354,22 @@ def test_fidelity_bad_options_exit_2(capsys, argv, named):
     assert main(["fidelity", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and named in err[0]
+
+
+def test_margin_edges_follow_the_widths(uniform):
+    """The cell boundaries of every margin are the partial sums of its widths from the field
+    outwards (the first version had the west/south ones reversed; kept for the 5-point option)."""
+    lay = uniform.layout
+    g = build_margin_grid(lay, refine=(2, 2), margin=(4.0, 4.0, 12.0, 12.0), growth=2.0)
+    ix, iy = np.arange(g.size) % g.nx, np.arange(g.size) // g.nx
+    col0 = ix == 0
+    south = g.edge_y[3][col0]           # lower edge of each row
+    north = g.edge_y[2][col0]
+    np.testing.assert_allclose(north - south, g.width[2][col0])
+    np.testing.assert_allclose(south[1:], north[:-1])
+    row0 = iy == 0
+    np.testing.assert_allclose(g.edge_x[0][row0] - g.edge_x[1][row0], g.width[0][row0])
+    legacy = build_margin_grid(lay, refine=(2, 3), margin=(4.0, 4.0, 12.0, 12.0), growth=2.0, first=4.0,
+                               legacy_edges=True)
+    s = legacy.edge_y[3][np.arange(legacy.size) % legacy.nx == 0]
+    assert s[1] == pytest.approx(-8.0)      # the first version's boundary (should be -4)

@@ -326,11 +326,14 @@ class SortieAdjoint:
         m = self.model
         p = params.for_rows(self.layout.num_rows)
         st = m.stencil(p)
-        nsub = m.substeps(p)
+        nsub = m.substeps(p, st) if m.scheme in ("fine", "accurate") else m.substeps(p)
         dt = m.dt / nsub
         n_steps = m.steps_per_sortie * nsub
-        coeffs = m.euler_coefficients(st, dt)
         fly0 = np.pad(m.initial_fly(self.n_robots).reshape(m.ny, m.nx), 1)
+        if st.rates.shape[0] == 8:    # the 9-point stencil: one packed array (11, ny+2, nx+2)
+            from .macro.ninepoint import coefficients9
+            return p, st, dt, n_steps, coefficients9(m.grid, st, m.k_fly, dt, m.failure_rate), fly0
+        coeffs = m.euler_coefficients(st, dt)
         return p, st, dt, n_steps, coeffs, fly0
 
     def visits(self, params: SortieParams) -> np.ndarray:
@@ -338,6 +341,10 @@ class SortieAdjoint:
         ``model.sortie_visits`` to rounding; used to check the two agree)."""
         fwd, _ = self._kernels()
         p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
+        if isinstance(coeffs, np.ndarray):      # 9-point
+            _, acc = self._forward9(coeffs, fly0, n_steps)
+            acc = np.ascontiguousarray(acc[1:-1, 1:-1]).reshape(-1)
+            return self.model.aggregate(dt * st.k_hov * acc)
         F, acc = fwd(*coeffs, fly0, n_steps)
         m = self.model
         acc = np.ascontiguousarray(acc[1:-1, 1:-1]).reshape(-1)
@@ -382,6 +389,8 @@ class SortieAdjoint:
         m = self.model
         p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
         K = self.segment_length(n_steps)
+        if isinstance(coeffs, np.ndarray):      # 9-point (hive_supervisor.macro.ninepoint)
+            return self._forward9_state(p, st, dt, coeffs, fly0, n_steps, K)
         if K:
             C = np.ascontiguousarray(np.stack(coeffs))
             S_init = np.zeros((2,) + fly0.shape)
@@ -397,6 +406,81 @@ class SortieAdjoint:
         visits = m.aggregate(dt * st.k_hov * acc)
         return visits, (p, st, dt, coeffs, F, acc)
 
+    def _forward9(self, C, fly0, n_steps, F=None):
+        """Stored forward pass of the 9-point recursion: ``(F, acc)`` (padded grids)."""
+        from .macro import ninepoint as nine
+        if F is None or F.shape != (n_steps,) + fly0.shape:
+            F = np.empty((n_steps,) + fly0.shape)
+        if self.backend == "numba" and nine._nb is not None:
+            S_init = np.zeros((2,) + fly0.shape)
+            S_init[0] = fly0
+            return F, nine.forward_store9(C, S_init, n_steps, F)
+        F, acc, _, _ = nine.forward_store_py(C, fly0, n_steps, F)
+        return F, acc
+
+    def _forward9_state(self, p, st, dt, C, fly0, n_steps, K):
+        """:meth:`forward` for the 9-point stencil (stored or checkpointed)."""
+        from .macro import ninepoint as nine
+        m = self.model
+        if K and nine._nb is not None:
+            S_init = np.zeros((2,) + fly0.shape)
+            S_init[0] = fly0
+            CK = np.empty(((n_steps + K - 1) // K, 2) + fly0.shape)
+            acc_pad = nine.forward_ckpt9(C, S_init, n_steps, K, CK)
+            F = ("checkpoints9", C, CK, K, n_steps)
+        else:
+            buf = self._pool.pop() if self._pool else None
+            F, acc_pad = self._forward9(C, fly0, n_steps, buf)
+        acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
+        return m.aggregate(dt * st.k_hov * acc), (p, st, dt, C, F, acc)
+
+    def _backward9(self, state, g_int, g_pad, lam):
+        """:meth:`backward` for the 9-point stencil: the sums of
+        :func:`hive_supervisor.macro.ninepoint.backward_py` give ``dL/dr_k = dt (P_k - P_self)``
+        for each of the 8 directions, ``dL/dloss = -dt P_self`` and
+        ``dL/dk_hov = dt (P_hov - P_self) + dt g acc`` (times ``q`` and the hover rescaling
+        under failures, as for the 5-point stencil)."""
+        from .macro import ninepoint as nine
+        m = self.model
+        p, st, dt, C, F, acc = state
+        if lam > 0:
+            q = math.exp(-lam * dt)
+            kf0 = np.pad(np.where(m.grid.flower, dt * m.k_fly, 0.0).reshape(m.ny, m.nx), 1)
+            s_hov = failure_hover_scale(kf0, q)
+            gk = np.ascontiguousarray(np.pad((dt * st.k_hov).reshape(m.ny, m.nx), 1) * g_pad)
+        else:
+            gk = np.ascontiguousarray(C[10] * g_pad)
+        shape = C.shape[1:]
+        if isinstance(F, tuple):      # checkpoints: recompute each segment, last first
+            _, C, CK, K, n_steps = F
+            L = np.zeros((2,) + shape)
+            P = np.zeros((10,) + shape)
+            Fseg = np.empty((K,) + shape)
+            for seg in range(CK.shape[0] - 1, -1, -1):
+                ns = min(K, n_steps - seg * K)
+                nine.segment9(C, CK[seg], ns, Fseg)
+                nine.backward_seg9(C, Fseg, ns, gk, L, P)
+        else:
+            if self.backend == "numba" and nine._nb is not None:
+                L = np.zeros((2,) + shape)
+                P = np.zeros((10,) + shape)
+                nine.backward_seg9(C, F, F.shape[0], gk, L, P)
+            else:
+                P = nine.backward_py(C, F, gk)
+            if (len(self._pool) + 1) * F.nbytes <= POOL_BYTES:
+                self._pool.append(F)
+        cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
+        S = [cut(P[k]) for k in range(10)]
+        dr = dt * (np.stack(S[1:9]) - S[0][None, :])                # DIRECTIONS9 order
+        dloss = -dt * S[0]
+        dkh = dt * (S[9] - S[0]) + dt * g_int * acc
+        if lam > 0:
+            dr = q * dr
+            dloss = q * dloss
+            dkh = dt * (q * S[9] / cut(s_hov) - q * S[0]) + dt * g_int * acc
+        return np.array([float((dr * d_r).sum() + dloss @ d_l + dkh @ d_k)
+                         for d_r, d_l, d_k in self._dstencil(p)])
+
     def backward(self, state, dL_dV) -> np.ndarray:
         """Gradient of ``L = sum_i dL_dV[i] V_i`` wrt the continuous parameters
         (:attr:`names` order), from the ``state`` of :meth:`forward`. The state is
@@ -404,11 +488,13 @@ class SortieAdjoint:
         _, bwd = self._kernels()
         m = self.model
         p, st, dt, coeffs, F, acc = state
-        a, cW, cE, cS, cN, kf, kh = coeffs
         g = np.asarray(dL_dV, dtype=float).reshape(-1)
         g_int = m.grid.to_internal(g)
         g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
         lam = float(getattr(m, "failure_rate", 0.0))
+        if isinstance(coeffs, np.ndarray):      # 9-point (hive_supervisor.macro.ninepoint)
+            return self._backward9(state, g_int, g_pad, lam)
+        a, cW, cE, cS, cN, kf, kh = coeffs
         if lam > 0:   # coefficients of q P with the hover variable rescaled (integrators docstring)
             q = math.exp(-lam * dt)
             kf0 = np.pad(np.where(m.grid.flower, dt * m.k_fly, 0.0).reshape(m.ny, m.nx), 1)

@@ -27,6 +27,7 @@ import numpy as np
 from bee_agent.params import SortieParams
 from field_world.scenario import load_scenario
 from hive_supervisor.macro import SCHEMES, MacroModel
+from hive_supervisor.macro.accurate import AccurateOptions
 
 from .evaluation import micro_runs
 
@@ -73,24 +74,68 @@ def noise_floor(per_run, flowers) -> float:
     return float(np.sqrt(2.0 / np.pi) * sd.sum() / np.sqrt(r) / per_run[:, flowers].mean(axis=0).sum())
 
 
-def macro_visits(scenario, params, scheme, boundary=None) -> np.ndarray:
+VARIANT_OPTIONS = {"accurate, 5-point": AccurateOptions(stencil="5-point")}
+"""``accurate_options`` of the variants that are not a scheme's default (by label)."""
+
+
+def macro_visits(scenario, params, scheme, boundary=None, accurate_options=None) -> np.ndarray:
     """Cumulative visits (M,) of the plan in the macro model (the scenario's wind, if any, as drift)."""
     drift = tuple(scenario.wind) if scenario.wind else (0.0, 0.0)
-    m = MacroModel.from_scenario(scenario, scheme=scheme, drift=drift, boundary=boundary)
+    m = MacroModel.from_scenario(scenario, scheme=scheme, drift=drift, boundary=boundary,
+                                 accurate_options=accurate_options)
     return m.sortie_visits_batch(params, scenario.swarm.robots).sum(axis=0)
 
 
 def macro_variants(schemes=SCHEMES):
-    """``[(label, scheme, boundary)]``: every scheme, plus ``accurate`` without its margin."""
+    """``[(label, scheme, boundary)]``: every scheme, plus ``accurate`` without its margin and
+    ``accurate`` with its former 5-point stencil (:data:`VARIANT_OPTIONS`)."""
     out = [(s, s, None) for s in schemes]
     if "accurate" in schemes:
         out.append(("accurate, absorbing", "accurate", "absorbing"))
+        out.append(("accurate, 5-point", "accurate", None))
+        out.append(("accurate, 5-point, absorbing", "accurate", "absorbing"))
     return out
 
 
+def _options(label):
+    return VARIANT_OPTIONS.get(label.replace(", absorbing", ""))
+
+
+def cached_micro_runs(scenario, params, *, runs, seed, boundary, cache=None) -> np.ndarray:
+    """Per-run cumulative visits (runs, M) of :func:`pollinate.evaluation.micro_runs`, read from
+    (or written to) ``cache`` (a directory; None: no cache). The file name is a hash of
+    everything the runs depend on (layout, swarm, wind, parameters, runs, seed, boundary), so a
+    stale entry cannot be read for a different case."""
+    import hashlib
+    import os
+
+    if cache is None:
+        return micro_runs(scenario, params, runs=runs, seed=seed, boundary=boundary).sum(axis=1)
+    sw = scenario.swarm
+    key = repr((scenario.layout.num_cells, scenario.layout.nx, scenario.layout.cell_size, scenario.layout.origin,
+                repr(scenario.layout.hive),
+                scenario.layout.row_of_cell.tolist(), sw.robots, sw.k_fly, sw.sortie_duration, sw.dt,
+                getattr(sw, "failure_rate", 0.0), repr(getattr(sw, "battery", None)),
+                tuple(scenario.wind) if scenario.wind else None,
+                [np.asarray(p.to_vector(), dtype=float).tolist() + [p.switch_row] for p in params],
+                int(runs), int(seed), boundary))
+    name = os.path.join(cache, "micro-" + hashlib.sha256(key.encode()).hexdigest()[:24] + ".npz")
+    if os.path.exists(name):
+        with np.load(name) as z:
+            return z["per_run"]
+    per_run = micro_runs(scenario, params, runs=runs, seed=seed, boundary=boundary).sum(axis=1)
+    os.makedirs(cache, exist_ok=True)
+    tmp = name + f".{os.getpid()}.tmp.npz"
+    np.savez_compressed(tmp, per_run=per_run)
+    os.replace(tmp, name)
+    return per_run
+
+
 def fidelity_table(case_list, *, runs=100, seed=0, variants=None, micro_boundaries=MICRO_BOUNDARIES,
-                   progress=None) -> dict:
-    """Errors of every macro variant against the micro mean under each micro boundary.
+                   progress=None, cache=None) -> dict:
+    """Errors of every macro variant against the micro mean under each micro boundary
+    (micro runs read from / written to the directory ``cache`` when given,
+    :func:`cached_micro_runs`).
 
     Returns ``{"cases": [label..], "variants": [label..], "error": {(variant, boundary, case): e},
     "noise": {(boundary, case): floor}, "ratio": {(variant, boundary, case): macro/micro total},
@@ -104,13 +149,13 @@ def fidelity_table(case_list, *, runs=100, seed=0, variants=None, micro_boundari
         fl = sc.layout.flower_mask
         micro = {}
         for b in micro_boundaries:
-            per_run = micro_runs(sc, params, runs=runs, seed=seed, boundary=b).sum(axis=1)   # (runs, M)
+            per_run = cached_micro_runs(sc, params, runs=runs, seed=seed, boundary=b, cache=cache)   # (runs, M)
             micro[b] = per_run.mean(axis=0)
             out["noise"][b, label] = noise_floor(per_run, fl)
             if progress:
                 progress(f"micro {label}, {b}: {runs} runs")
         for vlabel, scheme, boundary in variants:
-            v = macro_visits(sc, params, scheme, boundary)
+            v = macro_visits(sc, params, scheme, boundary, _options(vlabel))
             for b in micro_boundaries:
                 out["error"][vlabel, b, label] = l1_error(v, micro[b], fl)
                 out["ratio"][vlabel, b, label] = float(v[fl].sum() / micro[b][fl].sum())
@@ -118,16 +163,21 @@ def fidelity_table(case_list, *, runs=100, seed=0, variants=None, micro_boundari
     return out
 
 
-def cost_table(schemes=SCHEMES, repeats=7, scenario="uniform", params_name="paper-table-2") -> list:
-    """Wall time of one macro sortie (numba if available, else numpy) per scheme, and its
-    ratio to the paper scheme's, measured interleaved in this process (min over ``repeats``):
-    ``[(scheme, ms, ratio, note)]``, for each sortie of the plan and the mean over it."""
+def cost_table(schemes=SCHEMES, repeats=7, scenario="uniform", params_name="paper-table-2",
+               extra=("accurate, 5-point",)) -> list:
+    """Wall time of one macro sortie (numba if available, else numpy) per scheme (and the
+    ``extra`` variants of :data:`VARIANT_OPTIONS`), and its ratio to the paper scheme's,
+    measured interleaved in this process (min over ``repeats``): ``[(scheme, ms, ratio, note)]``,
+    the mean over the plan's sorties (the stencil build included)."""
     from .cli.common import resolve_params
 
     sc = load_scenario(scenario)
     plist = [p.for_rows(sc.layout.num_rows) for p in resolve_params(params_name)]
     n = sc.swarm.robots
     models = {s: MacroModel.from_scenario(sc, scheme=s) for s in schemes}
+    for label in extra if "accurate" in schemes else ():
+        models[label] = MacroModel.from_scenario(sc, scheme="accurate", accurate_options=VARIANT_OPTIONS[label])
+    schemes = list(models)
     times = {s: [] for s in schemes}
     for s in schemes:
         for p in plist:
@@ -144,7 +194,7 @@ def cost_table(schemes=SCHEMES, repeats=7, scenario="uniform", params_name="pape
         m = models[s]
         t = min(times[s])
         note = (f"{m.nx} x {m.ny} cells, step {m.dt:g} s / {max(m.substeps(p) for p in plist)} sub-steps"
-                if s in ("fine", "accurate") else f"{m.nx} x {m.ny} cells, step {m.dt:g} s")
+                if m.scheme in ("fine", "accurate") else f"{m.nx} x {m.ny} cells, step {m.dt:g} s")
         rows.append((s, 1e3 * t, t / base if base else float("nan"), note))
     return rows
 

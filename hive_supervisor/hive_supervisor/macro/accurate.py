@@ -24,15 +24,25 @@ README's accuracy table). The ``"accurate"`` scheme therefore
   (measured on Tables II-IV and random sets): at this grid the error is the cells'
   numerical diffusion, not the step; the coarse step pays for the finer cells.
 
+**The 9-point stencil** (default, :mod:`hive_supervisor.macro.ninepoint`): on the field's
+cells (cut 2 x 2) the transfers go to all 8 neighbours, with non-negative rates whose first
+moment per unit time is the drift ``v`` of eq. (1) at the cell's centre (corner transport
+upwind: the diagonal jump in the flow's quadrant carries ``min(|v_x|/h_x, |v_y|/h_y)``) and
+whose second moment is ``2 D I`` across the stream exactly (plus, along it, the excess a positive
+scheme must add); the margin keeps the 5-point finite-volume rates. That removes the
+cross-stream numerical diffusion that limited the 5-point stencil on diagonal flows.
+``AccurateOptions(stencil="5-point")`` is the first version described above (2 x 3 sub-cells,
+upwind-corrected rates everywhere; results unchanged).
+
 ``boundary="absorbing"`` keeps the same discretisation without the margin (robots lost at
 the field's edge, as eq. 4 and as ``swarm_sim``'s ``boundary="absorbing"``).
 
-Readings and limits (measured, see the README): the defaults are the cheapest measured
-combination within 3 % of the micro model on the paper's Tables II-IV; parameter sets whose
-visits come from the tail of a diagonal fan of robots (beacon far north or south of the
-hive) stay further off, because a positive 5-point scheme's cross-stream numerical
-diffusion ``(v h / 2) |sin 2a| (|sin a| + |cos a|) / 2`` (flow at angle ``a`` to the grid)
-only shrinks with the cell size ``h``.
+Readings and limits (measured, see the README): with the 5-point stencil the defaults were
+the cheapest measured combination within 3 % of the micro model on the paper's Tables II-IV,
+but parameter sets whose visits come from the tail of a diagonal fan of robots (beacon far
+north or south of the hive) stayed 14-15 % off, because a positive 5-point scheme's
+cross-stream numerical diffusion ``(v h / 2) |sin 2a| (|sin a| + |cos a|) / 2`` (flow at angle
+``a`` to the grid) only shrinks with the cell size ``h``; the 9-point stencil removes it.
 """
 
 from __future__ import annotations
@@ -41,6 +51,9 @@ import math
 from dataclasses import dataclass, replace
 
 from .grid import build_margin_grid
+
+STENCILS = ("9-point", "5-point")
+"""Stencils of the ``"accurate"`` scheme (:attr:`AccurateOptions.stencil`)."""
 
 BOUNDARIES = ("unbounded", "absorbing")
 """Readings of the domain's edge for the ``"accurate"`` scheme: ``"unbounded"`` (the
@@ -52,18 +65,32 @@ paper's environment, Section III-B: a margin robots can come back from) or
 class AccurateOptions:
     """Grid and step of the ``"accurate"`` scheme (see the module docstring).
 
-    ``refine``: sub-cells per field cell along x and y; ``margin``: width in ft of the
+    ``refine``: sub-cells per field cell along x and y (default 2 x 2 for the 9-point stencil,
+    2 x 3 for the 5-point one); ``margin``: width in ft of the
     margin west, east, south, north of the field; ``growth``: width ratio of successive
-    margin cells; ``first``: width of the margin cells next to the field (default the
-    layout's cell size ``l``); ``time_step``: the largest Euler step in s (None: the
-    model's ``dt``), cut further for positivity.
+    margin cells; ``first``: width of the margin cells next to the field (default: the
+    layout's cell size ``l`` for the 5-point stencil; the field's sub-cell widths for the
+    9-point one, so that the field's edge sub-cells see an even lattice and get the diagonal
+    pairs too); ``time_step``: the largest Euler step in s (None: the
+    model's ``dt``), cut further for positivity; ``stencil``: ``"9-point"`` (default: transfers
+    to the 8 neighbours matching the drift and ``2 D I``, :mod:`hive_supervisor.macro.ninepoint`)
+    or ``"5-point"`` (the upwind-corrected finite-volume rates of
+    :func:`hive_supervisor.macro.rates.graded_rates`, the scheme's first version, results
+    unchanged).
     """
 
-    refine: tuple = (2, 3)
+    refine: tuple | None = None
     margin: tuple = (4.0, 4.0, 12.0, 12.0)
     growth: float = 2.0
     first: float | None = None
     time_step: float | None = 1.0
+    stencil: str = "9-point"
+
+    def __post_init__(self):
+        if self.stencil not in STENCILS:
+            raise ValueError(f"accurate stencil {self.stencil!r}: expected one of {', '.join(STENCILS)}")
+        if self.refine is None:     # the measured defaults (README): 2 x 2 (9-point), 2 x 3 (5-point)
+            object.__setattr__(self, "refine", (2, 2) if self.stencil == "9-point" else (2, 3))
 
     def with_(self, **kw) -> "AccurateOptions":
         """A copy with some options replaced."""
@@ -81,8 +108,12 @@ def accurate_grid(layout, options: AccurateOptions = DEFAULT, boundary: str = "u
     if boundary not in BOUNDARIES:
         raise ValueError(f"boundary {boundary!r}: expected one of {', '.join(BOUNDARIES)}")
     margin = options.margin if boundary == "unbounded" else (0.0, 0.0, 0.0, 0.0)
-    first = layout.cell_size if options.first is None else options.first
-    return build_margin_grid(layout, refine=options.refine, margin=margin, growth=options.growth, first=first)
+    if options.first is not None:
+        first = options.first
+    else:   # 9-point: None -> the sub-cell widths along each axis (build_margin_grid's default)
+        first = layout.cell_size if options.stencil == "5-point" else None
+    return build_margin_grid(layout, refine=options.refine, margin=margin, growth=options.growth, first=first,
+                             legacy_edges=options.stencil == "5-point")
 
 
 def accurate_step(options: AccurateOptions, sortie_duration: float, dt: float) -> float:

@@ -44,9 +44,13 @@ def rate_matrix(grid, stencil, k_fly: float, *, lost_row: bool = False, failure_
     m = grid.size
     cells = np.arange(m)
     rows, cols, vals = [], [], []
-    for d in range(4):
-        ok = grid.neighbours[d] >= 0
-        rows.append(grid.neighbours[d, ok])
+    nbr = grid.neighbours
+    if st.rates.shape[0] == 8:        # the 9-point stencil of the accurate scheme
+        from .ninepoint import neighbours9
+        nbr = neighbours9(grid)
+    for d in range(st.rates.shape[0]):
+        ok = nbr[d] >= 0
+        rows.append(nbr[d, ok])
         cols.append(cells[ok])
         vals.append(st.rates[d, ok])
     out = st.rates.sum(axis=0) + st.loss

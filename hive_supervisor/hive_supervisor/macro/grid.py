@@ -160,7 +160,7 @@ def margin_widths(h0: float, extent: float, growth: float) -> list:
 
 
 def build_margin_grid(layout, *, refine=(1, 1), margin=(0.0, 0.0, 0.0, 0.0), growth=2.0,
-                      first=None) -> CellGrid:
+                      first=None, legacy_edges=False) -> CellGrid:
     """A graded tensor-product grid: the field's cells cut into ``refine = (rx, ry)``
     sub-cells, surrounded by a margin of ``margin = (west, east, south, north)`` ft of
     cells outside the domain (no flowers, ``parent`` -1) whose widths start at ``first``
@@ -175,6 +175,13 @@ def build_margin_grid(layout, *, refine=(1, 1), margin=(0.0, 0.0, 0.0, 0.0), gro
     ``spacing``), from which :func:`hive_supervisor.macro.rates.transfer_rates` builds
     the finite-volume rates. With no margin and ``refine = (r, r)`` the geometry is
     that of :func:`build_grid` ``(layout, r)``.
+
+    ``legacy_edges=True`` reproduces the first version's edges of the west and south margins,
+    which were wrong when a margin has several cells of unequal widths (the boundaries were
+    the partial sums of the widths taken from the outside in: with a south margin of 4 then
+    8 ft the inner boundary was at y = -8 instead of -4, so the velocity was sampled at the
+    wrong points there; the widths and spacings were right). It is kept only so that
+    ``AccurateOptions(stencil="5-point")`` gives its results bit for bit.
     """
     rx, ry = (int(refine[0]), int(refine[1]))
     if rx < 1 or ry < 1:
@@ -192,9 +199,10 @@ def build_margin_grid(layout, *, refine=(1, 1), margin=(0.0, 0.0, 0.0, 0.0), gro
     hx = np.array(mw[::-1] + [fx] * (layout.nx * rx) + me)
     hy = np.array(ms[::-1] + [fy] * (layout.ny * ry) + mn)
     # column / row boundaries; field boundaries from integer indices (bit-identical edges)
-    xb = np.concatenate([ox - np.cumsum(mw[::-1])[::-1] if mw else [], ox + np.arange(layout.nx * rx + 1) * fx,
+    outer = (lambda w: np.cumsum(w[::-1])[::-1]) if legacy_edges else (lambda w: np.cumsum(w)[::-1])
+    xb = np.concatenate([ox - outer(mw) if mw else [], ox + np.arange(layout.nx * rx + 1) * fx,
                          ox + layout.nx * l0 + np.cumsum(me) if me else []])
-    yb = np.concatenate([oy - np.cumsum(ms[::-1])[::-1] if ms else [], oy + np.arange(layout.ny * ry + 1) * fy,
+    yb = np.concatenate([oy - outer(ms) if ms else [], oy + np.arange(layout.ny * ry + 1) * fy,
                          oy + layout.ny * l0 + np.cumsum(mn) if mn else []])
     nx, ny = hx.size, hy.size
     m = nx * ny

@@ -117,9 +117,13 @@ def euler_step_matrix(grid, stencil, k_fly: float, dt: float, failure_rate: floa
     f = np.flatnonzero(grid.flower)
     out = st.rates.sum(axis=0) + st.loss
     rows, cols, vals = [], [], []
-    for d in range(4):
-        ok = grid.neighbours[d] >= 0
-        rows.append(grid.neighbours[d, ok]); cols.append(cells[ok]); vals.append(dt * st.rates[d, ok])
+    nbr = grid.neighbours
+    if st.rates.shape[0] == 8:        # the 9-point stencil of the accurate scheme
+        from .ninepoint import neighbours9
+        nbr = neighbours9(grid)
+    for d in range(st.rates.shape[0]):
+        ok = nbr[d] >= 0
+        rows.append(nbr[d, ok]); cols.append(cells[ok]); vals.append(dt * st.rates[d, ok])
     rows.append(cells); cols.append(cells); vals.append(1.0 - dt * (out + st.k_hov))
     rows += [m + f, f, m + f]
     cols += [f, m + f, m + f]
@@ -150,7 +154,11 @@ def run_euler_numpy(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate=0.0):
 
 
 def run_euler_numba(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate=0.0):
-    """:func:`run_euler_numpy` by the compiled stencil kernel (one parameter set)."""
+    """:func:`run_euler_numpy` by the compiled stencil kernel (one parameter set; the 9-point
+    stencil by :func:`hive_supervisor.macro.ninepoint.run_euler9`)."""
+    if stencil.rates.shape[0] == 8:
+        from .ninepoint import run_euler9
+        return run_euler9(grid, stencil, k_fly, fly0, n_steps, dt, failure_rate)
     from . import _kernels as kern
     C = np.stack(euler_coefficients(grid, stencil, k_fly, dt, failure_rate))      # (7, ny+2, nx+2)
     S = np.zeros((2,) + C.shape[1:])

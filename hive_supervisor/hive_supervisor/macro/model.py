@@ -207,15 +207,20 @@ class MacroModel:
         """Transfer rates of eqs. (4)-(7) and hover rates (eq. 8) for ``params`` on the
         internal grid (:func:`hive_supervisor.macro.rates.transfer_rates`)."""
         p = self._params(params)
+        if self.scheme == "accurate" and self.accurate_options.stencil == "9-point":
+            from .ninepoint import ninepoint_rates
+            return ninepoint_rates(self.grid, p, switch_x=self.layout.switch_x(p.switch_row), drift=self.drift,
+                                   boundary_loss=self.boundary_loss)
         return transfer_rates(self.grid, p, scheme=self.scheme, switch_x=self.layout.switch_x(p.switch_row),
                               drift=self.drift, boundary_loss=self.boundary_loss)
 
-    def substeps(self, params=None) -> int:
+    def substeps(self, params=None, stencil=None) -> int:
         """Euler sub-steps per ``dt``: 1 except for ``"fine"`` and ``"accurate"``, where it is
-        the smallest count keeping ``dt_sub (sum of out rates + k_hov) <= 1`` (positivity)."""
+        the smallest count keeping ``dt_sub (sum of out rates + k_hov) <= 1`` (positivity);
+        ``stencil``: the already built :meth:`stencil` of ``params`` (not built again)."""
         if self.scheme not in ("fine", "accurate"):
             return 1
-        return positivity_substeps(self.stencil(params), self.dt)
+        return positivity_substeps(self.stencil(params) if stencil is None else stencil, self.dt)
 
     # ------------------------------------------------------------------ K of eq. (13)
     def rate_matrix(self, params, *, lost_row=False) -> sp.csr_matrix:
@@ -273,7 +278,7 @@ class MacroModel:
             tt = self.sortie_duration if t is None else float(t)
             mu = run_expm(K, mu0, tt)
             return mu[:m], mu[m:2 * m], mu[2 * m:3 * m], float(mu[3 * m]), 0
-        nsub = self.substeps(params)
+        nsub = self.substeps(params, st)
         n_steps = self._euler_steps(t) * nsub
         dt = self.dt / nsub
         run = run_euler_numba if self.backend == "numba" else run_euler_numpy

@@ -51,8 +51,10 @@ SCHEME_DOCS = {
     "fine": "upwind-corrected on an internal grid refined by `refine` (default 2, cells l/refine), "
             "Euler sub-stepped if needed for positivity, aggregated to the layout's cells.",
     "accurate": "the unbounded environment (Section III-B): a margin of cells around the field that robots "
-                "fly back from, upwind-corrected on the field's cells cut 2 x 3, Euler at the coarsest "
-                "positive step; within 3 % of the micro model on Tables II-IV (hive_supervisor.macro.accurate).",
+                "fly back from, a 9-point stencil on the field's cells cut 2 x 2 (transfers to the 8 neighbours "
+                "matching the drift and 2 D across the stream), Euler at the coarsest positive step; within 3 % "
+                "of the micro model on Tables II-IV (hive_supervisor.macro.accurate; the former 5-point "
+                "stencil: AccurateOptions(stencil='5-point')).",
 }
 
 
@@ -61,7 +63,9 @@ class Stencil:
     """Per-cell transfer rates on the internal grid (flat index ``iy*nx + ix``).
 
     ``rates[d]`` is the rate ``k_ij`` from each cell to its neighbour in direction
-    ``d`` (east, west, north, south; 0 where there is no neighbour), ``loss`` the
+    ``d`` (east, west, north, south; 0 where there is no neighbour; shape (4, m), or (8, m)
+    for the 9-point stencil of the ``"accurate"`` scheme, directions
+    :data:`hive_supervisor.macro.ninepoint.DIRECTIONS9`), ``loss`` the
     summed rate out of the domain (eq. 4), ``k_hov`` the hover rate of each cell
     (0 off flowers).
     """
@@ -119,13 +123,18 @@ def graded_rates(grid, params, *, switch_x: float, drift=(0.0, 0.0), boundary_lo
     midpoint of the shared edge, in the margin as in the field (the environment is
     unbounded). Rates across the grid's outer edge form the loss of eq. (4).
     """
+    return _stencil(grid, params, graded_rate_values(grid, params, switch_x=switch_x, drift=drift), boundary_loss)
+
+
+def graded_rate_values(grid, params, *, switch_x: float, drift=(0.0, 0.0)) -> np.ndarray:
+    """``k_ij`` (4, m) of :func:`graded_rates` for every cell and direction (E, W, N, S), before the
+    rates across the grid's outer edge are moved into the loss."""
     D = params.diffusion
     vx, vy = velocity_field(grid.edge_x, grid.edge_y, speed=params.speed, beacon_xy=params.beacon_xy,
                             switch_x=switch_x, wind=drift)
     vn = np.stack([vx[0], -vx[1], vy[2], -vy[3]])
     s, h = grid.spacing, grid.width
-    k = np.maximum(D - 0.5 * np.abs(vn) * s, 0.0) / (s * h) + np.maximum(vn, 0.0) / h
-    return _stencil(grid, params, k, boundary_loss)
+    return np.maximum(D - 0.5 * np.abs(vn) * s, 0.0) / (s * h) + np.maximum(vn, 0.0) / h
 
 
 def _stencil(grid, params, k, boundary_loss) -> Stencil:

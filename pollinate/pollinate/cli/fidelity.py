@@ -26,6 +26,8 @@ def add_parser(sub):
     p.add_argument("--random-seed", type=int, default=0, metavar="S", help="seed of the random sets (default 0)")
     p.add_argument("--cost-repeats", type=int, default=7, metavar="K",
                    help="repeats of the cost measurement (min taken; default 7; 0 skips it)")
+    p.add_argument("--micro-cache", metavar="DIR",
+                   help="read the micro runs from / write them to DIR (one .npz per case, boundary, runs and seed)")
     p.add_argument("--json", metavar="FILE", help="write the errors, noise floors and costs as JSON")
     p.set_defaults(run=run)
     return p
@@ -41,7 +43,7 @@ def run(args) -> int:
         raise ValueError(f"--cost-repeats: must be >= 0, got {args.cost_repeats}")
     t0 = time.perf_counter()
     case_list = fid.cases(random=args.random, seed=args.random_seed)
-    res = fid.fidelity_table(case_list, runs=args.runs, seed=args.seed,
+    res = fid.fidelity_table(case_list, runs=args.runs, seed=args.seed, cache=args.micro_cache,
                              progress=lambda msg: print(f"  {msg}", file=sys.stderr, flush=True))
     print(f"Macro vs mean of {args.runs} micro runs (seed {args.seed}): sum over flower cells of |macro - micro| "
           f"/ micro total; Table IV with the wind known to both models (micro wind, macro drift).")

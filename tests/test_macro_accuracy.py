@@ -311,21 +311,31 @@ def test_accurate_within_3_percent_of_micro_on_paper_tables():
         assert err_paper > 0.03 + noise, (label, err_paper, noise)
 
 
+RANDOM_SEED, RANDOM_SETS, RANDOM_RUNS = 2026, 4, 16
+
+
 @pytest.mark.system
-def test_accurate_on_seeded_random_sets():
-    """Single sorties drawn within the paper's bounds (seed 2026). Measured shortfall
-    (README): the 3 % bound holds for most sets but not for all -- sets whose visits come from
-    the tail of a diagonal fan of robots reach 7-14 % -- so this asserts what holds: every set
-    within 15 % (+ noise), and the accurate scheme closer than the paper scheme on each."""
+def test_accurate_within_3_percent_of_micro_on_seeded_random_sets():
+    """Single sorties drawn within the paper's bounds by this test (seed 2026, 4 sets): the
+    accurate scheme (9-point stencil) within 3 % of the unbounded micro model, plus the noise
+    allowance, and closer than the paper scheme.
+
+    The allowance is the noise floor of the 16-run micro mean (:func:`pollinate.fidelity.noise_floor`:
+    the expected L1 distance of the mean from its expectation, sqrt(2/pi) sd_i / sqrt(runs) summed
+    over the flower cells, relative to the micro total, estimated from the same runs). By the
+    triangle inequality a macro map within 3 % of the micro expectation scores at most 3 % plus
+    the realised noise, whose mean is that floor (a sum over 500 cells: it fluctuates by a few
+    per cent of itself). 16 runs keep the test near a minute on the 2 shared cores; the README's
+    table uses 100 runs (noise 1.6-2.5 % on such sets)."""
     sc = load_scenario("uniform")
     fl = sc.layout.flower_mask
-    for p in fidelity.random_sets(sc, 4, seed=2026):
-        per_run = micro_runs(sc, [p], runs=30, seed=1).sum(axis=1)
+    for p in fidelity.random_sets(sc, RANDOM_SETS, seed=RANDOM_SEED):
+        per_run = micro_runs(sc, [p], runs=RANDOM_RUNS, seed=1).sum(axis=1)
         micro = per_run.mean(axis=0)
         noise = fidelity.noise_floor(per_run, fl)
         err = fidelity.l1_error(fidelity.macro_visits(sc, [p], "accurate"), micro, fl)
         err_paper = fidelity.l1_error(fidelity.macro_visits(sc, [p], "paper"), micro, fl)
-        assert err <= 0.15 + noise, (p, err, noise)
+        assert err <= 0.03 + noise, (p, err, noise)
         assert err < err_paper, (p, err, err_paper)
 
 

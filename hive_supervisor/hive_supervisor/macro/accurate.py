@@ -29,7 +29,9 @@ cells (cut 2 x 2) the transfers go to all 8 neighbours, with non-negative rates 
 moment per unit time is the drift ``v`` of eq. (1) at the cell's centre (corner transport
 upwind: the diagonal jump in the flow's quadrant carries ``min(|v_x|/h_x, |v_y|/h_y)``) and
 whose second moment is ``2 D I`` across the stream exactly (plus, along it, the excess a positive
-scheme must add); the margin keeps the 5-point finite-volume rates. That removes the
+scheme must add); the margin keeps the 5-point finite-volume rates and is wider (12 ft west
+and east, 36 ft south and north: slow, diffusive sets flying south or north came back from
+beyond 12 ft in the micro model and were 6 % low with it). That removes the
 cross-stream numerical diffusion that limited the 5-point stencil on diagonal flows.
 ``AccurateOptions(stencil="5-point")`` is the first version described above (2 x 3 sub-cells,
 upwind-corrected rates everywhere; results unchanged).
@@ -67,7 +69,8 @@ class AccurateOptions:
 
     ``refine``: sub-cells per field cell along x and y (default 2 x 2 for the 9-point stencil,
     2 x 3 for the 5-point one); ``margin``: width in ft of the
-    margin west, east, south, north of the field; ``growth``: width ratio of successive
+    margin west, east, south, north of the field (default 12, 12, 36, 36 for the 9-point stencil,
+    4, 4, 12, 12 for the 5-point one); ``growth``: width ratio of successive
     margin cells; ``first``: width of the margin cells next to the field (default: the
     layout's cell size ``l`` for the 5-point stencil; the field's sub-cell widths for the
     9-point one, so that the field's edge sub-cells see an even lattice and get the diagonal
@@ -80,7 +83,7 @@ class AccurateOptions:
     """
 
     refine: tuple | None = None
-    margin: tuple = (4.0, 4.0, 12.0, 12.0)
+    margin: tuple | None = None
     growth: float = 2.0
     first: float | None = None
     time_step: float | None = 1.0
@@ -91,6 +94,9 @@ class AccurateOptions:
             raise ValueError(f"accurate stencil {self.stencil!r}: expected one of {', '.join(STENCILS)}")
         if self.refine is None:     # the measured defaults (README): 2 x 2 (9-point), 2 x 3 (5-point)
             object.__setattr__(self, "refine", (2, 2) if self.stencil == "9-point" else (2, 3))
+        if self.margin is None:     # 9-point: wider (slow, diffusive sets come back from further out)
+            object.__setattr__(self, "margin", (12.0, 12.0, 36.0, 36.0) if self.stencil == "9-point"
+                               else (4.0, 4.0, 12.0, 12.0))
 
     def with_(self, **kw) -> "AccurateOptions":
         """A copy with some options replaced."""

@@ -16,7 +16,7 @@ transport upwind* split: in the flow's quadrant, the diagonal jump at rate ``g =
 and the axis jump of the larger component at ``|p - q|`` (``p = |v_x| / h_x``, ``q = |v_y| / h_y``,
 ``h`` the upwind centre distances), whose first moment is exactly ``v`` and whose cross-stream
 second moment ``p q |p - q| h_x^2 h_y^2 / |v|^2`` vanishes on the axes and on the diagonals
-(it is the smallest over every positive 8-neighbour split: the optimum of the linear programme
+(on a square lattice it is the smallest over every positive 8-neighbour split: the optimum of the linear programme
 ``min sum_k r_k (n . d_k)^2`` s.t. ``sum_k r_k d_k = v``, ``r >= 0`` is at a 2-jump vertex, and
 of the 2-jump splits containing ``v`` in their cone (E, NE) is the smallest).
 

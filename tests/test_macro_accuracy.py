@@ -383,3 +383,19 @@ def test_margin_edges_follow_the_widths(uniform):
                                legacy_edges=True)
     s = legacy.edge_y[3][np.arange(legacy.size) % legacy.nx == 0]
     assert s[1] == pytest.approx(-8.0)      # the first version's boundary (should be -4)
+
+
+def test_micro_cache_reads_back_the_same_runs(tmp_path):
+    """pollinate fidelity --micro-cache: the cached runs are those computed, keyed by everything
+    they depend on (another seed or boundary is another entry)."""
+    sc = small_scenario(robots=60, t_s=10.0)
+    params = [SortieParams(4.0, 3.5, [0.9, 0.6, 1.1], -10.0, 25.0, 2)]
+    a = fidelity.cached_micro_runs(sc, params, runs=2, seed=3, boundary="unbounded", cache=str(tmp_path))
+    files = sorted(tmp_path.iterdir())
+    assert len(files) == 1
+    b = fidelity.cached_micro_runs(sc, params, runs=2, seed=3, boundary="unbounded", cache=str(tmp_path))
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, micro_runs(sc, params, runs=2, seed=3).sum(axis=1))
+    fidelity.cached_micro_runs(sc, params, runs=2, seed=4, boundary="unbounded", cache=str(tmp_path))
+    fidelity.cached_micro_runs(sc, params, runs=2, seed=3, boundary="absorbing", cache=str(tmp_path))
+    assert len(list(tmp_path.iterdir())) == 3

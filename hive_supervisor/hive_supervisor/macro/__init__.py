@@ -10,7 +10,8 @@ module:
   grids and the graded grids with a margin outside the field (:func:`build_margin_grid`);
 * :mod:`.accurate` -- the ``"accurate"`` scheme: the paper's unbounded environment (a
   margin robots fly back from) on a finer graded grid, within 3 % of the micro model on
-  the paper's Tables II-IV;
+  the paper's Tables II-IV; :mod:`.ninepoint` -- its 9-point stencil (transfers to the 8
+  neighbours matching the drift and 2 D across the stream), kernels and adjoint sweeps;
 * :mod:`.rates` -- the rates of reactions (3), (4), (8) with ``k_ij`` of eqs.
   (5)-(7) per scheme (:data:`SCHEMES`, :data:`SCHEME_DOCS`, :class:`Stencil`);
 * :mod:`.assembly` -- ``K`` of eqs. (12)-(13), a sparse matrix (:func:`rate_matrix`);

@@ -12,6 +12,8 @@ hive_supervisor_node:
     accounting: cumulative  # cumulative | paper-eq17
     horizon: single         # closed loop: single (the paper) | remaining (receding horizon)
     target_margin: 0.0      # plan against the targets raised by this fraction (metrics use the real targets)
+    incremental: false      # closed loop, adjoint: reuse one single-sortie library per drift estimate across sorties,
+                            # short refinement from the previous plan (budget = the refinement's, 0 = 48); README
     shard_count: 1          # K, number of swarm_sim shards that upload each sortie
     sortie_timeout: 120.0   # [s] from a broadcast until every shard's upload must be in
     layout_timeout: 60.0    # [s] waiting for field_world's layout service

@@ -51,7 +51,7 @@ from .uploads import DUPLICATE, UploadRejected
 
 DEFAULTS = {
     "scenario": "wind", "strategy": "", "optimizer": "", "budget": 0, "seed": 0, "wind_estimation": False,
-    "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0,
+    "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0, "incremental": False,
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "", "shard_loss_timeout": 5.0,
 }
@@ -79,7 +79,8 @@ class HiveSupervisorNode(Node):
         for name in ("shard_count", "sortie_timeout"):
             if not cfg[name] > 0:
                 raise ValueError(f"{name}: must be > 0, got {cfg[name]}")
-        self.budget = cfg["budget"] or DEFAULT_NODE_BUDGET
+        # incremental: budget is the refinement's per plan (0: the planner's INCREMENTAL_REFINE)
+        self.budget = cfg["budget"] or (None if cfg["incremental"] else DEFAULT_NODE_BUDGET)
         self.key = load_key(cfg["key_file"])   # SigningError (a ValueError): exit 2
         self.signature_rejections: list = []   # (field, reason) of uploads refused for their signature
         self.journal = self._open_journal(cfg)

@@ -21,6 +21,9 @@ SPECS = {
     "accounting": ParamSpec("multi-sortie accounting: cumulative | paper-eq17"),
     "horizon": ParamSpec("closed loop: single (the paper) | remaining (receding horizon)"),
     "target_margin": ParamSpec("plan against the targets raised by this fraction", range=(0.0, 10.0)),
+    "incremental": ParamSpec("closed loop, adjoint: incremental planning (one single-sortie library per rounded "
+                             "drift estimate reused by every plan, a short refinement from the previous plan; "
+                             "budget = the refinement's, 0: 48); other parameters than without it"),
     "shard_count": ParamSpec("K, number of swarm_sim shards that upload each sortie", range=(1, 9999)),
     "sortie_timeout": ParamSpec("from a broadcast until every shard's upload must be in [s]", range=(0.001, 86400.0)),
     "layout_timeout": ParamSpec("waiting for field_world's layout service [s]", range=(0.1, 86400.0)),

@@ -21,19 +21,21 @@ DEFAULT_OPTIMIZER = "adjoint"
 
 def build_planner(scenario, *, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0, scheme="paper",
                   accounting="cumulative", robots=None, optimizer_options=None, progress=None,
-                  target_margin=0.0, reuse_library=False, plan_time_limit=None) -> Planner:
+                  target_margin=0.0, reuse_library=False, plan_time_limit=None, incremental=False) -> Planner:
     """The planner alone (see :class:`hive_supervisor.optimize.Planner`)."""
     if isinstance(optimizer, str) and optimizer not in OPTIMIZERS:
         raise ValueError(f"optimizer: expected one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
     return Planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme, accounting=accounting,
                    robots=robots, optimizer_options=optimizer_options, progress=progress,
-                   target_margin=target_margin, reuse_library=reuse_library, plan_time_limit=plan_time_limit)
+                   target_margin=target_margin, reuse_library=reuse_library, plan_time_limit=plan_time_limit,
+                   incremental=incremental)
 
 
 def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0,
                    wind_estimation=False, scheme="paper", accounting="cumulative", horizon="single",
                    robots=None, optimizer_options=None, estimator_scheme=None, progress=None,
-                   target_margin=0.0, reuse_library=False, plan_time_limit=None) -> SortieStrategy:
+                   target_margin=0.0, reuse_library=False, plan_time_limit=None,
+                   incremental=False) -> SortieStrategy:
     """A :class:`SortieStrategy` for ``scenario``.
 
     Parameters
@@ -57,21 +59,32 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
     reuse_library : adjoint only: one single-sortie library per drift estimate shared by the
         closed-loop plans, plus warm starts (default False; other parameters when True).
     plan_time_limit : seconds per plan, then the best plan so far (default None: no limit).
+    incremental : adjoint only: incremental closed-loop planning (default False, today's
+        results): one single-sortie library per (scenario, scheme, rounded drift estimate),
+        built once and reused by every plan (a nearby drift estimate reuses it), each plan a
+        combination search over it plus a short adjoint refinement from the previous plan
+        (``budget``, if given, is that refinement's); see
+        :class:`hive_supervisor.optimize.Planner`. With ``wind_estimation`` the drift fit
+        starts from the previous estimate (``DriftEstimator(warm_start=True)``). Other
+        parameters when True.
     """
     mode = strategy or scenario.objective.strategy
     if mode not in MODES:
         raise ValueError(f"strategy: expected one of {', '.join(MODES)}, got {mode!r}")
     if horizon not in HORIZONS:
         raise ValueError(f"horizon: expected one of {', '.join(HORIZONS)}, got {horizon!r}")
+    if incremental and mode != "closed":
+        raise ValueError("incremental: only meaningful with the closed-loop strategy")
     planner = build_planner(scenario, optimizer=optimizer, budget=budget, seed=seed, scheme=scheme,
                             accounting=accounting, robots=robots, optimizer_options=optimizer_options,
                             progress=progress, target_margin=target_margin, reuse_library=reuse_library,
-                            plan_time_limit=plan_time_limit)
+                            plan_time_limit=plan_time_limit, incremental=incremental)
     estimator = None
     if wind_estimation:
         if mode != "closed":
             raise ValueError("wind_estimation: only meaningful with the closed-loop strategy")
-        estimator = DriftEstimator(scenario, scheme=estimator_scheme or scheme, robots=planner.robots)
+        estimator = DriftEstimator(scenario, scheme=estimator_scheme or scheme, robots=planner.robots,
+                                   warm_start=bool(incremental))
     n_plan = scenario.objective.sorties if mode == "open" or horizon == "remaining" else 1
     settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget_for(n_plan),
                 "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
@@ -82,6 +95,8 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         settings["reuse_library"] = True
     if plan_time_limit is not None:
         settings["plan_time_limit"] = float(plan_time_limit)
+    if incremental:
+        settings["incremental"] = True
     return SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
                           predictor=planner.predict, settings=settings)
 
@@ -89,10 +104,10 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
 def strategy_from_settings(scenario, settings: dict, *, budget: int) -> SortieStrategy:
     """:func:`build_strategy` from the hive node's parameters (``strategy``, ``optimizer``,
     ``seed``, ``wind_estimation``, ``scheme``, ``accounting``, ``horizon``,
-    ``target_margin``; an empty ``strategy``/``optimizer`` means the default)."""
+    ``target_margin``, ``incremental``; an empty ``strategy``/``optimizer`` means the default)."""
     kw = {"optimizer": settings["optimizer"]} if settings.get("optimizer") else {}
     return build_strategy(scenario, strategy=settings.get("strategy") or None, budget=budget,
                           seed=settings.get("seed", 0), wind_estimation=settings.get("wind_estimation", False),
                           scheme=settings.get("scheme", "paper"), accounting=settings.get("accounting", "cumulative"),
                           horizon=settings.get("horizon", "single"), target_margin=settings.get("target_margin", 0.0),
-                          **kw)
+                          incremental=bool(settings.get("incremental", False)), **kw)

@@ -44,10 +44,15 @@ class DriftEstimator:
         Fit the common scale ``s`` (default True).
     max_evaluations : int
         Cap on the least-squares polish's residual evaluations (default 30).
+    warm_start : bool
+        Start the polish from the previous estimate instead of the grid once there is one
+        (default False: every estimate starts from the grid; incremental planning sets it, a
+        few dozen macro evaluations less per sortie). The estimate then depends on the
+        estimates before it (still deterministic for the same sequence of calls).
     """
 
     def __init__(self, scenario, *, scheme="paper", robots=None, limit=5.0, grid=5, fit_scale=True,
-                 max_evaluations=30, backend="auto"):
+                 max_evaluations=30, backend="auto", warm_start=False):
         self.scenario = scenario
         self.layout = scenario.layout
         self.scheme = scheme
@@ -58,6 +63,9 @@ class DriftEstimator:
         self.max_evaluations = int(max_evaluations)
         self.backend = backend
         self.evaluations = 0
+        self.warm_start = bool(warm_start)
+        self.last_estimate = None
+        """The previous estimate (the start of the next one with ``warm_start``)."""
         self.last_info: dict = {}
         self._mask = self.layout.flower_mask
         self._lock = threading.Lock()
@@ -105,7 +113,9 @@ class DriftEstimator:
             return cache[key]
 
         # coarse grid start (deterministic)
-        if self.grid > 1:
+        if self.warm_start and self.last_estimate is not None:
+            starts = [tuple(float(x) for x in self.last_estimate)]
+        elif self.grid > 1:
             axis = np.linspace(-0.8 * self.limit, 0.8 * self.limit, self.grid)
             starts = [(float(a), float(b)) for a in axis for b in axis]
         else:
@@ -124,6 +134,7 @@ class DriftEstimator:
         fit = least_squares(res, w0, bounds=([-self.limit] * 2, [self.limit] * 2), method="trf",
                             diff_step=1e-3, x_scale=1.0, max_nfev=self.max_evaluations, xtol=1e-4, ftol=1e-8)
         w = (float(fit.x[0]), float(fit.x[1]))
+        self.last_estimate = w
         r = res(w)
         self.last_info = {"drift": list(w), "cost": float(r @ r), "grid_best": w0.tolist(),
                           "evaluations": self.evaluations - start, "sorties": len(params_list),

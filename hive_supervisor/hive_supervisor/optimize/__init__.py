@@ -24,19 +24,24 @@ for a given seed (see :mod:`.planner`). One concept per module:
 * :mod:`.metropolis` -- :func:`temperature` schedules and :class:`Metropolis` (Section IV);
 * :mod:`.library` -- the single-sortie library and the combination search;
 * :mod:`.adjoint_search` -- :class:`AdjointSearch`, the adjoint-gradient refinement;
+* :mod:`.incremental` -- :class:`LibraryCache` (libraries kept across plans, bounded in
+  entries and bytes), :func:`scenario_fingerprint`, :func:`quantise_drift` (the keys of
+  incremental closed-loop planning, ``Planner(incremental=True)``);
 * :mod:`.planner` -- :class:`Planner`, :func:`make_optimizer`, :data:`OPTIMIZERS`, the
   default budgets and :func:`sortie_rng`.
 """
 
 from .adjoint_search import AdjointSearch
 from .evaluator import Evaluator
+from .incremental import LIBRARY_BYTES, LibraryCache, quantise_drift, scenario_fingerprint
 from .library import SortieLibrary, combine, library_points, score
 from .metropolis import DEFAULT_T0, Metropolis, temperature
 from .objective import Objective
-from .planner import (DEFAULT_BUDGET, DEFAULT_BUDGET_PER_SORTIE, OPTIMIZERS, Planner, default_budget,
-                      make_optimizer, sortie_rng)
+from .planner import (DEFAULT_BUDGET, DEFAULT_BUDGET_PER_SORTIE, INCREMENTAL_LIBRARY, INCREMENTAL_REFINE, OPTIMIZERS,
+                      Planner, default_budget, make_optimizer, sortie_rng)
 from .space import ParamSpace
 
 __all__ = ["OPTIMIZERS", "DEFAULT_BUDGET", "DEFAULT_BUDGET_PER_SORTIE", "DEFAULT_T0", "default_budget",
            "make_optimizer", "sortie_rng", "Planner", "ParamSpace", "Evaluator", "Objective", "temperature",
-           "Metropolis", "AdjointSearch", "SortieLibrary", "library_points", "combine", "score"]
+           "Metropolis", "AdjointSearch", "SortieLibrary", "library_points", "combine", "score", "LibraryCache",
+           "LIBRARY_BYTES", "INCREMENTAL_LIBRARY", "INCREMENTAL_REFINE", "quantise_drift", "scenario_fingerprint"]

@@ -183,6 +183,16 @@ class AdjointSearch:
             return None
         return best["p"], best["v"], best["u"]
 
+    @staticmethod
+    def _keep(lib, p, v, idx, j, record):
+        """Add a refined map to the working library; when the library is full (``max_maps``)
+        it is not kept, but the plan with it in slot ``j`` is still scored (best so far)."""
+        if not lib.append(p, v):
+            plist = [lib.params[i] for i in idx]
+            maps = np.array(lib.maps[idx])
+            plist[j], maps[j] = p, v
+            record(plist, maps)
+
     def _pick_starts(self, space, lib_params, order):
         """The first ``starts`` entries of ``order``; with ``diverse_starts`` skipping entries
         whose beacon lies within 10% of the box (and same ``r_v``) of one already picked."""
@@ -201,9 +211,10 @@ class AdjointSearch:
                 break
         return picked
 
-    def _run_blocks(self, space, evaluator, objective, lib_params, lib_maps, idx, rng, budget_end, record):
+    def _run_blocks(self, space, evaluator, objective, lib_params, lib_maps, idx, rng, budget_end, record,
+                    max_maps=None):
         n, w = objective.n, objective.weights
-        lib = SortieLibrary(lib_params, lib_maps)
+        lib = SortieLibrary(lib_params, lib_maps, max_maps=max_maps)
         idx = list(idx)
         polish_budget = int(self.polish * (budget_end - evaluator.count)) if n > 1 else 0
         block_end = budget_end - polish_budget
@@ -224,14 +235,14 @@ class AdjointSearch:
                     if out is None:
                         break
                     p, v, _ = out
-                    lib.append(p, v)
+                    self._keep(lib, p, v, idx, j, record)
                     # the neighbouring rows of the refined sortie (cheap discrete moves)
                     for dr in (-1, 1):
                         r2 = p.switch_row + dr
                         if space.r_lo <= r2 <= space.r_hi and not evaluator.spent(1, block_end):
                             u2, _ = space.from_params(p)
                             p2 = space.to_params(u2, r2)
-                            lib.append(p2, evaluator.visits([p2])[0])
+                            self._keep(lib, p2, evaluator.visits([p2])[0], idx, j, record)
                 sc = score(objective, V_rest[None, :] + w[j] * lib.maps, width)
                 k = int(np.argmax(sc))
                 if sc[k] > sc[idx[j]]:
@@ -273,7 +284,8 @@ class AdjointSearch:
         return list(params[:done]), (np.concatenate(maps) if maps else np.zeros((0, m)))
 
     def run(self, space: ParamSpace, evaluator: Evaluator, objective: Objective, budget: int, rng,
-            progress=None, library_rng=None, library=None, warm=None, initial=None) -> dict:
+            progress=None, library_rng=None, library=None, warm=None, initial=None, charge_library=True,
+            max_maps=None) -> dict:
         """Plan ``objective.n`` sorties within ``budget`` evaluations (and the evaluator's
         time limit, if set). ``library`` = (params, maps): a quasi-random library computed
         before with the same space, model and ``library_rng`` stream (its evaluations are
@@ -281,7 +293,13 @@ class AdjointSearch:
         ``warm`` = (params, maps): entries added to the library for free (the refined maps
         of earlier plans with the same model); ``initial``: parameter sets prepended to the
         library and evaluated (default the ``initial`` option). The result's ``library``
-        holds the quasi-random library and ``refined`` the entries the search added."""
+        holds the quasi-random library and ``refined`` the entries the search added.
+
+        ``charge_library=False`` (incremental planning): a given ``library`` is used as it is
+        (neither charged to the budget nor completed), so ``budget`` is all refinement.
+        ``max_maps`` bounds the maps a plan holds (the quasi-random library is cut to it, and
+        the working library of the refinement stops growing there; default None: the budget
+        alone bounds them)."""
         n = objective.n
         start = evaluator.count
         budget_end = start + int(budget)
@@ -300,7 +318,11 @@ class AdjointSearch:
 
         record.stage = "library"
         lib_size = max(2 * n, int(self.library_fraction * budget))
-        if library is not None:
+        if max_maps is not None:
+            lib_size = max(1, min(lib_size, int(max_maps)))
+        if library is not None and not charge_library:
+            base_params, base_maps = list(library[0]), np.asarray(library[1])
+        elif library is not None:
             base_params, base_maps = list(library[0]), np.asarray(library[1])
             budget_end -= len(base_params)
             if len(base_params) < lib_size:      # a library cut by a time limit: compute the rest
@@ -329,7 +351,8 @@ class AdjointSearch:
         record([lib_params[i] for i in combos[0][1]], lib_maps[list(combos[0][1])])
         record.stage = "adjoint"
         if self.mode == "blocks":
-            self._run_blocks(space, evaluator, objective, lib_params, lib_maps, combos[0][1], rng, budget_end, record)
+            self._run_blocks(space, evaluator, objective, lib_params, lib_maps, combos[0][1], rng, budget_end, record,
+                             max_maps=max_maps)
         else:
             tops = combos[:max(1, self.refine_top)]
             remaining = budget_end - evaluator.count

@@ -25,12 +25,19 @@ from .space import ParamSpace
 
 
 class SortieLibrary:
-    """Single-sortie parameter sets and their visit maps, appendable without re-stacking."""
+    """Single-sortie parameter sets and their visit maps, appendable without re-stacking.
 
-    def __init__(self, params, maps):
+    ``max_maps`` (default None: unbounded) bounds the maps held: the buffer never grows past
+    it and :meth:`append` refuses (returns False) once it is full."""
+
+    def __init__(self, params, maps, max_maps=None):
         maps = np.asarray(maps, dtype=float)
         self.params = list(params)
-        self._buf = np.empty((max(2 * len(self.params), 64), maps.shape[1]))
+        self.max_maps = None if max_maps is None else max(int(max_maps), len(self.params))
+        cap = max(2 * len(self.params), 64)
+        if self.max_maps is not None:
+            cap = max(1, min(cap, self.max_maps))
+        self._buf = np.empty((cap, maps.shape[1]))
         self._buf[:len(self.params)] = maps
         self._n = len(self.params)
 
@@ -39,15 +46,25 @@ class SortieLibrary:
         """The visit maps (L, M) of the :attr:`params` so far (a view)."""
         return self._buf[:self._n]
 
-    def append(self, p, v):
-        """Add parameter set ``p`` and its visit map ``v`` (M,)."""
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the map buffer (at most ``max_maps`` maps)."""
+        return int(self._buf.nbytes)
+
+    def append(self, p, v) -> bool:
+        """Add parameter set ``p`` and its visit map ``v`` (M,); False (nothing added) when
+        the library holds ``max_maps`` maps already."""
+        if self.max_maps is not None and self._n >= self.max_maps:
+            return False
         if self._n == self._buf.shape[0]:
-            grown = np.empty((2 * self._n, self._buf.shape[1]))
+            size = 2 * self._n if self.max_maps is None else min(2 * self._n, self.max_maps)
+            grown = np.empty((size, self._buf.shape[1]))
             grown[:self._n] = self._buf[:self._n]
             self._buf = grown
         self._buf[self._n] = v
         self.params.append(p)
         self._n += 1
+        return True
 
 
 def library_points(space: ParamSpace, size: int, rng):

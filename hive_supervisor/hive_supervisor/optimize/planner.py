@@ -28,6 +28,7 @@ import numpy as np
 from .. import metrics
 from .adjoint_search import AdjointSearch
 from .evaluator import Evaluator
+from .incremental import DRIFT_STEP, DRIFT_TOLERANCE, LIBRARY_BYTES, LibraryCache, quantise_drift, scenario_fingerprint
 from .metropolis import Metropolis
 from .objective import Objective
 from .space import ParamSpace
@@ -45,6 +46,19 @@ DEFAULT_BUDGET = {k: 3 * v for k, v in DEFAULT_BUDGET_PER_SORTIE.items()}
 
 MODEL_CACHE_SIZE = 8
 """Macro models a :class:`Planner` keeps (one per drift estimate, least recently used dropped)."""
+
+
+INCREMENTAL_LIBRARY = 256
+"""Default size of an incremental planner's quasi-random library (maps, computed once per key)."""
+
+INCREMENTAL_REFINE = 48
+"""Default refinement budget of one incremental plan (macro evaluations; a gradient costs 4)."""
+
+
+def _positive_int(value, name, low=1):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
+    return int(value)
 
 
 def default_budget(optimizer: str, n_sorties: int) -> int:
@@ -101,12 +115,36 @@ class Planner:
     library_cache_size : libraries kept (least recently used dropped; default 4), each
         about ``library size x M x 8`` bytes, plus their warm-start entries (at most
         ``warm_entries``, default 256, per library).
+    library_bytes : memory bound (bytes) of the visit maps a planner keeps across plans, all
+        libraries and warm entries together (default :data:`LIBRARY_BYTES`, 1 GiB; least
+        recently used libraries dropped first, :class:`LibraryCache`), and of the maps one
+        adjoint plan holds (its quasi-random library is cut to ``library_bytes / (8 M)``
+        maps, and its working library stops growing there). With the defaults nothing is cut
+        below a budget of ~600,000 evaluations on the paper's field, so results are today's;
+        the evaluator's own cache is bounded separately (:data:`evaluator.CACHE_BYTES`).
+    incremental : adjoint optimiser only (default False: today's results). True: closed-loop
+        planning that reuses what earlier plans computed -- one quasi-random library of
+        ``library_size`` single-sortie maps (default :data:`INCREMENTAL_LIBRARY`), drawn from
+        ``SeedSequence(seed, spawn_key=(0, 2))`` and computed once per key (scenario
+        fingerprint, scheme, integrator, backend, robots, seed, drift estimate rounded to
+        ``drift_step``; not charged to later plans); a drift estimate within
+        ``drift_tolerance`` of a cached library's drift reuses that library, and the plan is
+        then made under that library's drift; a drift farther than that from every cached
+        one gets a library of its own of ``drift_library_fraction x library_size`` maps
+        (the first plan's library is full size). Each plan is then the combination search
+        over the library, the maps refined by the earlier plans with the same key (free)
+        and the previous plan (evaluated when its key differs), against the current
+        objective, plus a short block-adjoint refinement of ``refine_budget`` evaluations
+        (default :data:`INCREMENTAL_REFINE`; ``budget``, if given, replaces it), all within
+        ``plan_time_limit`` when set. Other parameters than without it, hence an option.
     """
 
     def __init__(self, scenario, *, optimizer="adjoint", budget=None, seed=0, scheme="paper",
                  accounting="cumulative", metric=None, robots=None, optimizer_options=None, progress=None,
                  integrator="euler", backend="auto", target_margin=0.0, reuse_library=False,
-                 plan_time_limit=None, library_cache_size=4, warm_entries=256):
+                 plan_time_limit=None, library_cache_size=4, warm_entries=256, library_bytes=LIBRARY_BYTES,
+                 incremental=False, library_size=None, refine_budget=None, drift_step=DRIFT_STEP,
+                 drift_tolerance=DRIFT_TOLERANCE, drift_library_fraction=0.5):
         self.scenario = scenario
         self.target_margin = float(target_margin)
         self.layout = scenario.layout
@@ -134,11 +172,42 @@ class Planner:
             raise ValueError(f"plan_time_limit: expected a positive number of seconds, got {plan_time_limit!r}")
         self.library_cache_size = max(1, int(library_cache_size))
         self.warm_entries = max(0, int(warm_entries))
-        self._libraries = OrderedDict()     # library_key -> {"library": (params, maps), "warm": (params, maps)}
+        map_bytes = 8 * max(1, self.layout.num_cells)
+        if not (isinstance(library_bytes, (int, np.integer)) and library_bytes >= 2 * map_bytes):
+            raise ValueError(f"library_bytes: expected an integer of at least {2 * map_bytes} bytes (two visit "
+                             f"maps of this field), got {library_bytes!r}")
+        self.library_bytes = int(library_bytes)
+        self.max_maps = self.library_bytes // map_bytes
+        """Most visit maps one plan, or the planner's library cache, holds (``library_bytes``)."""
+        # library_key -> {"library": (params, maps), "warm": (params, maps)}, bounded (LRU)
+        self._libraries = LibraryCache(self.library_cache_size, self.library_bytes)
         self._last_plan = None
+        self._last_key = None
+        self.incremental = bool(incremental)
+        if self.incremental and not isinstance(self.optimizer, AdjointSearch):
+            raise ValueError(f"incremental: needs the adjoint optimiser, got {self.optimizer_name!r}")
+        if self.incremental and self.reuse_library:
+            raise ValueError("incremental: reuse_library is a different library policy; use one of them")
+        self.library_size = _positive_int(INCREMENTAL_LIBRARY if library_size is None else library_size,
+                                          "library_size")
+        self.refine_budget = None if refine_budget is None else _positive_int(refine_budget, "refine_budget", 0)
+        self.drift_step = float(drift_step)
+        quantise_drift(None, self.drift_step)          # checks drift_step
+        if not (np.isfinite(drift_tolerance) and drift_tolerance >= 0):
+            raise ValueError(f"drift_tolerance: expected a distance >= 0 (length/s), got {drift_tolerance!r}")
+        self.drift_tolerance = float(drift_tolerance)
+        if not 0 < float(drift_library_fraction) <= 1:
+            raise ValueError(f"drift_library_fraction: expected a fraction in (0, 1], got {drift_library_fraction!r}")
+        self.drift_library_fraction = float(drift_library_fraction)
+        self._fingerprint = None
+        self.library_builds = 0
+        """Libraries an incremental planner has computed (or completed) so far."""
 
     def budget_for(self, n_sorties: int) -> int:
-        """The evaluation budget of a plan of ``n_sorties`` sorties."""
+        """The evaluation budget of a plan of ``n_sorties`` sorties (incremental: of its
+        refinement; the library is computed once per key on top)."""
+        if self.incremental:
+            return self._refine_budget()
         return self.budget if self.budget is not None else default_budget(self.optimizer_name, n_sorties)
 
     def model(self, drift=None):
@@ -178,6 +247,11 @@ class Planner:
                 bool(self.space.shared_k_hov), self.seed, lib_size)
 
     def plan(self, initial_visits, n_sorties, *, sortie_index=1, drift=None) -> list:
+        """Parameters of ``n_sorties`` sorties from ``initial_visits`` (the visits recorded so
+        far) under ``drift`` (None: no drift), with the stream :func:`sortie_rng` of
+        ``sortie_index``; diagnostics in :attr:`last_info`, maps in :attr:`last_maps`."""
+        if self.incremental:
+            return self._plan_incremental(initial_visits, n_sorties, sortie_index, drift)
         t0 = time.perf_counter()
         rng = sortie_rng(self.seed, sortie_index)
         model = self.model(drift)
@@ -198,13 +272,14 @@ class Planner:
                 np.random.SeedSequence(entropy=self.seed, spawn_key=lib_stream))
         if reuse:
             key = self.library_key(drift, budget, n_sorties)
-            entry = self._libraries.get(key)
+            entry = self._libraries.get(key)        # (marked recently used)
             if entry is not None:
-                self._libraries.move_to_end(key)
                 kwargs["library"] = entry["library"]
                 kwargs["warm"] = entry["warm"]
             elif self._last_plan is not None:
                 kwargs["initial"] = list(self._last_plan)
+        if self.max_maps < budget:       # the memory bound can bite (never at the default budgets)
+            kwargs["max_maps"] = self.max_maps
         res = self.optimizer.run(self.space, evaluator, objective, budget, rng, progress=self.progress,
                                  **kwargs)
         if reuse:
@@ -238,16 +313,118 @@ class Planner:
         lib_params, lib_maps = res["library"]
         if entry is None:
             entry = {"warm": ([], np.zeros((0, np.asarray(lib_maps).shape[1])))}
-            self._libraries[key] = entry
-            while len(self._libraries) > self.library_cache_size:
-                self._libraries.popitem(last=False)
         if "library" not in entry or len(lib_params) > len(entry["library"][0]):
             maps = np.array(lib_maps)
             maps.setflags(write=False)
             entry["library"] = (list(lib_params), maps)
-        r_params, r_maps = res["refined"]
+        self._add_warm(entry, res["refined"])
+        self._libraries.put(key, entry)
+
+    def _add_warm(self, entry, refined):
+        """Append the maps a plan refined to ``entry``'s warm-start entries (the newest
+        :attr:`warm_entries` kept)."""
+        r_params, r_maps = refined
         if len(r_params) and self.warm_entries:
             w_params = (list(entry["warm"][0]) + list(r_params))[-self.warm_entries:]
             w_maps = np.concatenate([entry["warm"][1], r_maps])[-self.warm_entries:]
             w_maps.setflags(write=False)
             entry["warm"] = (w_params, w_maps)
+
+    # ---- incremental closed-loop planning -----------------------------------------
+    def incremental_key(self, drift) -> tuple:
+        """``(what the maps depend on but the drift, drift rounded to drift_step)``: the key
+        of an incremental library (scenario fingerprint, scheme, integrator, backend, robots,
+        seed, library size; not the sortie index nor the visits so far)."""
+        if self._fingerprint is None:
+            self._fingerprint = scenario_fingerprint(self.scenario)
+        return ((self._fingerprint, self.scheme, self.integrator, self.backend, self.robots, self.seed,
+                 self.library_size), quantise_drift(drift, self.drift_step))
+
+    def _library_points(self, stop, start=0):
+        """Points ``start .. stop-1`` of the incremental library stream as parameter sets (a
+        Sobol prefix of the full library, so a smaller drift library is the full one's first
+        maps). The points are drawn once (``library_size x (d + 1)`` numbers, kept)."""
+        from .library import library_points
+
+        if getattr(self, "_points", None) is None or self._points[0] != self.library_size:
+            rng = np.random.default_rng(np.random.SeedSequence(entropy=self.seed, spawn_key=(0, 2)))
+            self._points = (self.library_size, library_points(self.space, self.library_size, rng))
+        return [self.space.to_params(u, r) for u, r in self._points[1][start:stop]]
+
+    def _refine_budget(self) -> int:
+        """An incremental plan's refinement budget: ``refine_budget``, else ``budget``, else
+        :data:`INCREMENTAL_REFINE`."""
+        if self.refine_budget is not None:
+            return self.refine_budget
+        return self.budget if self.budget is not None else INCREMENTAL_REFINE
+
+    def _plan_incremental(self, initial_visits, n_sorties, sortie_index, drift):
+        """One incremental plan (see the class docstring, ``incremental``)."""
+        t0 = time.perf_counter()
+        rng = sortie_rng(self.seed, sortie_index)
+        match, qdrift = self.incremental_key(drift)
+        key, entry = self._libraries.nearest(match, qdrift, self.drift_tolerance)
+        reused = entry is not None
+        if entry is None:
+            size = self.library_size
+            if self._libraries.has_prefix(match):       # a library of another drift exists: a smaller one
+                size = max(2 * int(n_sorties), int(round(self.drift_library_fraction * self.library_size)))
+            size = max(1, min(size, self.max_maps - min(self.warm_entries, self.max_maps // 2)))
+            key, entry = (match, qdrift), {"size": size, "library": ([], np.zeros((0, self.layout.num_cells))),
+                                           "warm": ([], np.zeros((0, self.layout.num_cells)))}
+        lib_drift = key[1]
+        model = self.model(lib_drift)
+        evaluator = Evaluator(model, self.robots, shared_k_hov=self.space.shared_k_hov)
+        if self.plan_time_limit is not None:
+            evaluator.deadline = t0 + self.plan_time_limit
+            evaluator.library_deadline = t0 + self.optimizer.library_fraction * self.plan_time_limit
+        lib_params, lib_maps = entry["library"]
+        built = 0
+        if len(lib_params) < entry["size"]:              # build (or complete) the library, in batches
+            chunk = 64 if evaluator.deadline is None else 16
+            more_p, more_m = [], []
+            for k in range(len(lib_params), entry["size"], chunk):
+                if (more_p or len(lib_params)) and evaluator.past_deadline(evaluator.library_deadline):
+                    break
+                part = self._library_points(min(k + chunk, entry["size"]), k)
+                more_m.append(evaluator.visits(part))
+                more_p += part
+            if len(more_p):
+                lib_maps = np.concatenate([lib_maps] + more_m)
+                lib_maps.setflags(write=False)
+                lib_params = list(lib_params) + list(more_p)
+                entry["library"] = (lib_params, lib_maps)
+                self.library_builds += 1
+                built = len(more_p)
+        objective = Objective(self.layout, self.metric, self.accounting, n_sorties, initial_visits,
+                              target_scale=1.0 + self.target_margin)
+        refine = self._refine_budget()
+        initial = list(self._last_plan) if (self._last_plan is not None and self._last_key != key) else None
+        res = self.optimizer.run(self.space, evaluator, objective, refine, rng, progress=self.progress,
+                                 library=(lib_params, lib_maps), warm=entry["warm"], initial=initial,
+                                 charge_library=False, max_maps=self.max_maps)
+        self._add_warm(entry, res["refined"])
+        self._libraries.put(key, entry)
+        params = [p.for_rows(self.layout.num_rows) for p in res["params"]]
+        self._last_plan, self._last_key = params, key
+        for p in params:
+            p.check(num_rows=self.layout.num_rows, bounds=self.scenario.bounds, dt=self.scenario.swarm.dt)
+        maps = evaluator.visits(params)
+        self.total_evaluations += evaluator.count
+        info = {k: v for k, v in res.items() if k not in ("params", "maps", "library", "refined")}
+        info.update(incremental=True, library_reused=reused, library_built=built, library_drift=list(lib_drift),
+                    library_maps=len(entry["library"][0]), warm_maps=len(entry["warm"][0]),
+                    libraries_cached=len(self._libraries), library_cache_bytes=self._libraries.nbytes,
+                    refine_budget=int(refine))
+        if self.plan_time_limit is not None:
+            info.update(plan_time_limit=self.plan_time_limit, time_limited=bool(evaluator.time_limited))
+        info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=int(refine) + built,
+                    wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
+                    n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],
+                    metric=self.metric, accounting=self.accounting, scheme=self.scheme,
+                    target_margin=self.target_margin,
+                    best_f=float(metrics.metric(self.metric, objective.total(maps), objective.true_target)),
+                    planned_f=float(objective.value(maps)), predicted_metrics=objective.all_metrics(maps))
+        self.last_info = info
+        self.last_maps = maps
+        return params

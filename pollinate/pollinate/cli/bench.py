@@ -20,23 +20,55 @@ def add_parser(sub):
                         "closed-loop planning per sortie on wind (today vs reuse_library vs reuse_library + "
                         "plan_time_limit 1 s, budget 1500), and N = 10^6 robots on every core (blocks); "
                         "minutes. With --quick: small sizes (seconds)")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="also closed-loop planning per sortie on wind (N = 3000, 5 sorties, micro model in "
+                        "process): the default planner and --incremental one after the other in this run, for "
+                        "every seed of --seeds, without and with wind estimation; mean planning s per sortie, "
+                        "final micro f1/f2, ratio default/incremental (~15 min on 2 cores; with --quick: "
+                        "seed 0, N = 600, 2 sorties, no wind estimation)")
+    p.add_argument("--seeds", default="0-4", metavar="A-B|A,B,..",
+                   help="seeds of --closed-loop (default 0-4)")
+    p.add_argument("--only-closed-loop", action="store_true",
+                   help="run the --closed-loop cases alone (skip the macro and micro tables)")
     p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     p.set_defaults(run=run)
     return p
+
+
+def parse_seeds(text: str) -> tuple:
+    """``"0-4"`` or ``"0,2,5"`` -> a tuple of seeds (ValueError naming ``--seeds``)."""
+    try:
+        if "-" in text.strip("-"):
+            a, b = text.split("-", 1)
+            seeds = tuple(range(int(a), int(b) + 1))
+        else:
+            seeds = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"--seeds: expected A-B or A,B,.. (integers), got {text!r}") from None
+    if not seeds or min(seeds) < 0 or len(seeds) > 100:
+        raise ValueError(f"--seeds: expected 1..100 seeds >= 0, got {text!r}")
+    return seeds
 
 
 def run(args) -> int:
     from hive_supervisor.bench_macro import bench_macro, format_table as macro_table
     from swarm_sim.bench_micro import bench_micro, format_table as micro_table
 
-    macro_rows = bench_macro(quick=args.quick)
-    print(macro_table(macro_rows))
-    print()
-    micro = bench_micro(quick=args.quick)
-    print(micro_table(micro))
-    out = {"macro": macro_rows, "micro": micro}
+    seeds = parse_seeds(args.seeds)
+    if args.only_closed_loop:
+        args.closed_loop = True
+    out = {}
+    if not args.only_closed_loop:
+        macro_rows = bench_macro(quick=args.quick)
+        print(macro_table(macro_rows))
+        print()
+        micro = bench_micro(quick=args.quick)
+        print(micro_table(micro))
+        out = {"macro": macro_rows, "micro": micro}
     if args.scale:
         out.update(run_scale(quick=args.quick))
+    if args.closed_loop:
+        out["closed_loop"] = run_closed_loop(seeds=seeds, quick=args.quick)
     if args.json:
         write_json(args.json, out)
         print(f"wrote {args.json}")
@@ -64,3 +96,21 @@ def run_scale(quick=False) -> dict:
     print(format_blocks_table(blocks))
     print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     return {"batches": batches, "fields": fields, "planning": planning, "micro_blocks": blocks}
+
+
+def run_closed_loop(seeds=(0, 1, 2, 3, 4), quick=False) -> list:
+    """The ``--closed-loop`` cases (:mod:`pollinate.bench_closed_loop`), printed as they finish."""
+    import datetime
+    import os
+
+    from ..bench_closed_loop import HEADER, bench_closed_loop, format_table
+
+    print(f"\nclosed-loop planning on wind, default vs incremental ({os.cpu_count()} cores; load average "
+          f"{os.getloadavg()[0]:.2f} at the start, {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC)")
+    print(HEADER, flush=True)
+    kw = dict(seeds=seeds[:1], wind_estimation=(False,), robots=600, sorties=2) if quick else dict(seeds=seeds)
+    rows = bench_closed_loop(progress=lambda line: print(line, flush=True), **kw)
+    print()
+    print(format_table(rows))
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
+    return rows

@@ -58,6 +58,13 @@ def add_parser(sub):
     p.add_argument("--plan-time-limit", type=float, default=None, metavar="SECONDS",
                    help="stop each plan after SECONDS and use its best plan so far (default: no limit; "
                         "results then depend on the machine's speed)")
+    p.add_argument("--incremental", action="store_true",
+                   help="adjoint, closed loop: incremental planning -- one single-sortie library (256 maps) per "
+                        "scenario, scheme and drift estimate (rounded to 0.1 ft/s; an estimate within 0.25 "
+                        "ft/s of a cached one reuses it), built once; each sortie = the best combination of "
+                        "it against the visits so far plus a short adjoint refinement from the previous plan "
+                        "(--budget is then the refinement's per sortie, default 48); other parameters than "
+                        "without it")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output directory; a closed loop keeps its journal there (DIR/journal.jsonl) and, run "
@@ -124,7 +131,7 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
                       estimator_scheme=None, target_margin=0.0, reuse_library=False,
-                      plan_time_limit=None, journal=False, fresh=False) -> dict:
+                      plan_time_limit=None, journal=False, fresh=False, incremental=False) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
@@ -147,12 +154,15 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     plans = 1 if mode == "open" else beta
     n_plan = beta if (mode == "open" or horizon == "remaining") else 1
     per_plan = budget if budget is not None else default_budget(optimizer, n_plan)
+    if incremental and budget is None:
+        from hive_supervisor.optimize import INCREMENTAL_REFINE
+        per_plan = INCREMENTAL_REFINE
     prog = Progress(per_plan * plans, desc=f"optimize {scenario.name}") if progress else None
     strat = build_strategy(scenario, strategy=mode, optimizer=optimizer, budget=budget, seed=seed,
                            wind_estimation=wind_estimation, scheme=scheme, accounting=accounting, horizon=horizon,
                            robots=n, optimizer_options=optimizer_options, progress=prog,
                            estimator_scheme=estimator_scheme, target_margin=target_margin,
-                           reuse_library=reuse_library, plan_time_limit=plan_time_limit)
+                           reuse_library=reuse_library, plan_time_limit=plan_time_limit, incremental=incremental)
     t0 = time.perf_counter()
     if mode == "open":
         params = strat.open_loop_plan()
@@ -217,6 +227,10 @@ def run(args) -> int:
         raise ValueError("--target-margin must lie in (-0.5, 2)")
     if args.plan_time_limit is not None and not args.plan_time_limit > 0:
         raise ValueError("--plan-time-limit must be > 0 seconds")
+    if args.incremental and (mode != "closed" or args.optimizer != "adjoint"):
+        raise ValueError("--incremental needs --strategy closed and --optimizer adjoint")
+    if args.incremental and args.reuse_library:
+        raise ValueError("--incremental: replaces --reuse-library (use one of them)")
     if args.fresh:
         from hive_supervisor.journal import move_aside
 
@@ -228,7 +242,7 @@ def run(args) -> int:
                             horizon=args.horizon, robots=args.robots, shards=args.shards,
                             validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
                             target_margin=args.target_margin, reuse_library=args.reuse_library,
-                            plan_time_limit=args.plan_time_limit, journal=True)
+                            plan_time_limit=args.plan_time_limit, journal=True, incremental=args.incremental)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")

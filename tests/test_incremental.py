@@ -271,3 +271,44 @@ def test_cli_help_names_incremental():
     out = subprocess.run([sys.executable, "-m", "pollinate.cli", "bench", "--help"], capture_output=True,
                          text=True, timeout=120).stdout
     assert "--closed-loop" in out and "--seeds" in out
+
+
+def test_hive_node_settings_and_parameter(small):
+    """The hive node's parameter ``incremental`` means the same as the CLI flag: the strategy it
+    builds (strategy_from_settings) plans incrementally, with the refinement budget 48 when the
+    node's budget is 0 (None), and the journal fingerprint (settings) records it."""
+    from hive_supervisor.node import DEFAULTS
+    from hive_supervisor.optimize import INCREMENTAL_REFINE
+    from hive_supervisor.parameters import SPECS
+    from hive_supervisor.planning import strategy_from_settings
+
+    assert DEFAULTS["incremental"] is False and "incremental" in SPECS
+    cfg = dict(DEFAULTS, incremental=True, strategy="closed")
+    st = strategy_from_settings(small, cfg, budget=None)
+    assert st.planner.incremental and st.settings["incremental"] is True
+    assert st.planner.budget_for(1) == INCREMENTAL_REFINE == st.settings["budget"]
+    off = strategy_from_settings(small, dict(DEFAULTS, strategy="closed"), budget=1500)
+    assert not off.planner.incremental and "incremental" not in off.settings and off.settings["budget"] == 1500
+
+
+def test_drift_fit_warm_start(small):
+    """DriftEstimator(warm_start=True) (what --incremental --wind-estimation uses) starts from the
+    previous estimate: fewer evaluations, the same estimate to the fit's tolerance, deterministic."""
+    from hive_supervisor.wind_estimation import DriftEstimator
+    from hive_supervisor.macro import MacroModel
+
+    sc = small_scenario(sorties=4, strategy="closed", robots=300)
+    sw = sc.swarm
+    truth = MacroModel(sc.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration, dt=sw.dt, drift=(0.6, -0.8))
+    sp = ParamSpace(sc)
+    params = [sp.to_params(np.full(sp.dim, f), 2) for f in (0.3, 0.5, 0.7)]
+    ups = [truth.sortie_visits(p, 300) for p in params]
+    cold, warm, warm2 = (DriftEstimator(sc, robots=300), DriftEstimator(sc, robots=300, warm_start=True),
+                         DriftEstimator(sc, robots=300, warm_start=True))
+    for k in (1, 2, 3):
+        wc, ew = cold.estimate(params[:k], ups[:k]), warm.estimate(params[:k], ups[:k])
+        assert ew == warm2.estimate(params[:k], ups[:k])
+        if k > 1:
+            assert warm.last_info["evaluations"] < cold.last_info["evaluations"]
+            assert np.hypot(wc[0] - ew[0], wc[1] - ew[1]) < 0.05
+    assert np.hypot(ew[0] - 0.6, ew[1] + 0.8) < 0.1

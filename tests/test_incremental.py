@@ -312,3 +312,12 @@ def test_drift_fit_warm_start(small):
             assert warm.last_info["evaluations"] < cold.last_info["evaluations"]
             assert np.hypot(wc[0] - ew[0], wc[1] - ew[1]) < 0.05
     assert np.hypot(ew[0] - 0.6, ew[1] + 0.8) < 0.1
+
+
+def test_the_map_bound_leaves_metropolis_alone(small):
+    """library_bytes bounds the adjoint search's maps; the Metropolis search keeps none, so a
+    budget above the bound changes nothing for it (identical to the default bound)."""
+    M = small.layout.num_cells
+    a = Planner(small, optimizer="metropolis", budget=40, seed=0, robots=300, library_bytes=2 * 8 * M)
+    b = Planner(small, optimizer="metropolis", budget=40, seed=0, robots=300)
+    assert vec(a.plan(np.zeros(M), 1, sortie_index=1)) == vec(b.plan(np.zeros(M), 1, sortie_index=1))

@@ -278,7 +278,8 @@ class Planner:
                 kwargs["warm"] = entry["warm"]
             elif self._last_plan is not None:
                 kwargs["initial"] = list(self._last_plan)
-        if self.max_maps < budget:       # the memory bound can bite (never at the default budgets)
+        if isinstance(self.optimizer, AdjointSearch) and self.max_maps < budget:
+            # the memory bound can bite (never at the default budgets on the paper's field)
             kwargs["max_maps"] = self.max_maps
         res = self.optimizer.run(self.space, evaluator, objective, budget, rng, progress=self.progress,
                                  **kwargs)

@@ -321,3 +321,18 @@ def test_the_map_bound_leaves_metropolis_alone(small):
     a = Planner(small, optimizer="metropolis", budget=40, seed=0, robots=300, library_bytes=2 * 8 * M)
     b = Planner(small, optimizer="metropolis", budget=40, seed=0, robots=300)
     assert vec(a.plan(np.zeros(M), 1, sortie_index=1)) == vec(b.plan(np.zeros(M), 1, sortie_index=1))
+
+
+def test_bench_closed_loop_rows_and_table():
+    """pollinate bench --closed-loop's rows: default then incremental for each seed, in the same
+    process; the table prints the ratio of the mean planning times (tiny settings)."""
+    from pollinate.bench_closed_loop import bench_closed_loop, format_table
+
+    lines = []
+    rows = bench_closed_loop(seeds=(0,), wind_estimation=(False,), budget=12, robots=300, sorties=2,
+                             progress=lines.append)
+    assert [r["planner"] for r in rows] == ["default", "incremental"] and len(lines) == 2
+    assert all(len(r["plan_s"]) == 2 and 0 <= r["f2"] <= r["f1"] + 1 for r in rows)
+    assert rows[0]["evaluations"] <= 2 * (12 + 4)
+    text = format_table(rows)
+    assert "ratio" in text and "incremental" in text and "default" in text

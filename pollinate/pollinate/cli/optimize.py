@@ -65,6 +65,13 @@ def add_parser(sub):
                    help="closed loop: plan sortie j+1 once FRAC of the swarm has landed, from the batches up to that "
                         "batch boundary; later batches are recorded as late and count at the end (0 < FRAC <= 1; "
                         "default 1: wait for every upload)")
+    p.add_argument("--incremental", action="store_true",
+                   help="adjoint, closed loop: incremental planning -- one single-sortie library (256 maps) per "
+                        "scenario, scheme and drift estimate (rounded to 0.1 ft/s; an estimate within 0.25 "
+                        "ft/s of a cached one reuses it), built once; each sortie = the best combination of "
+                        "it against the visits so far plus a short adjoint refinement from the previous plan "
+                        "(--budget is then the refinement's per sortie, default 48); other parameters than "
+                        "without it")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output directory; a closed loop keeps its journal there (DIR/journal.jsonl) and, run "
@@ -132,7 +139,7 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
                       estimator_scheme=None, target_margin=0.0, reuse_library=False,
                       plan_time_limit=None, journal=False, fresh=False, upload_period=0.0,
-                      plan_at_landed_fraction=1.0) -> dict:
+                      plan_at_landed_fraction=1.0, incremental=False) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
@@ -156,12 +163,15 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
     plans = 1 if mode == "open" else beta
     n_plan = beta if (mode == "open" or horizon == "remaining") else 1
     per_plan = budget if budget is not None else default_budget(optimizer, n_plan)
+    if incremental and budget is None:
+        from hive_supervisor.optimize import INCREMENTAL_REFINE
+        per_plan = INCREMENTAL_REFINE
     prog = Progress(per_plan * plans, desc=f"optimize {scenario.name}") if progress else None
     strat = build_strategy(scenario, strategy=mode, optimizer=optimizer, budget=budget, seed=seed,
                            wind_estimation=wind_estimation, scheme=scheme, accounting=accounting, horizon=horizon,
                            robots=n, optimizer_options=optimizer_options, progress=prog,
                            estimator_scheme=estimator_scheme, target_margin=target_margin,
-                           reuse_library=reuse_library, plan_time_limit=plan_time_limit)
+                           reuse_library=reuse_library, plan_time_limit=plan_time_limit, incremental=incremental)
     t0 = time.perf_counter()
     if mode == "open":
         params = strat.open_loop_plan()
@@ -234,6 +244,10 @@ def run(args) -> int:
     if mode != "closed" and (args.upload_period or args.plan_at_landed_fraction != 1.0):
         raise ValueError("--upload-period/--plan-at-landed-fraction: need --strategy closed (the open loop flies "
                          "no sortie)")
+    if args.incremental and (mode != "closed" or args.optimizer != "adjoint"):
+        raise ValueError("--incremental needs --strategy closed and --optimizer adjoint")
+    if args.incremental and args.reuse_library:
+        raise ValueError("--incremental: replaces --reuse-library (use one of them)")
     if args.fresh:
         from hive_supervisor.journal import move_aside
 
@@ -246,7 +260,7 @@ def run(args) -> int:
                             validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
                             target_margin=args.target_margin, reuse_library=args.reuse_library,
                             plan_time_limit=args.plan_time_limit, journal=True, upload_period=args.upload_period,
-                            plan_at_landed_fraction=args.plan_at_landed_fraction)
+                            plan_at_landed_fraction=args.plan_at_landed_fraction, incremental=args.incremental)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")

@@ -40,6 +40,14 @@ and gradients are bit-identical to the stored version (checked in the tests).
 ``checkpoint="auto"`` (default) stores when the stored pass fits in
 :data:`STORE_BYTES` and checkpoints otherwise.
 
+Fast kernel on big grids: when the model's Euler kernel is the tiled one
+(:func:`hive_supervisor.macro.integrators.use_tiled`: ``kernel="auto"`` on grids of at least
+:data:`hive_supervisor.macro.integrators.TILED_MIN_CELLS` padded cells -- field-100x --
+or ``kernel="tiled"``), the stored forward pass, the checkpointed forward pass and every
+recomputed segment run :func:`hive_supervisor.macro._tiled.euler_tiled` (temporally
+blocked over the active box, the same per-cell arithmetic): visits and gradients are
+bit-identical to the plain kernels' (tested). The backward sweep is unchanged.
+
 The cost of one gradient is about four forward evaluations (:data:`GRADIENT_COST`; five
 with checkpointing, but the budget unit stays the same so that results do not depend on it).
 The continuous parameters are ordered ``[v, D, k_hov (1 shared or Q per row), x_B, y_B]``
@@ -263,11 +271,14 @@ if _nb is not None:
             L0, L1 = L1, L0
         L[:, :, :] = L0
 
-    def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None):
+    def _forward_store_nb(a, cW, cE, cS, cN, kf, kh, fly0, n_steps, F=None, tiled=False, flush=False):
         C = np.ascontiguousarray(np.stack([a, cW, cE, cS, cN, kf, kh]))
         if F is None or F.shape != (n_steps,) + a.shape:
             F = np.empty((n_steps,) + a.shape)
-        acc = _forward_store_c(C, np.ascontiguousarray(fly0), n_steps, F)
+        if tiled or flush:
+            acc = _tiled_forward(C, np.stack([fly0, np.zeros_like(fly0)]), n_steps, flush, F=F)
+        else:
+            acc = _forward_store_c(C, np.ascontiguousarray(fly0), n_steps, F)
         return F, acc
 
     def _backward_nb(a, cW, cE, cS, cN, kf, kh, F, gk):
@@ -276,6 +287,18 @@ if _nb is not None:
 else:  # pragma: no cover
     _forward_store_nb = _forward_store_py
     _backward_nb = _backward_py
+
+
+def _tiled_forward(C, S_init, n_steps, flush, F=None, CK=None, K=1):
+    """:func:`hive_supervisor.macro._tiled.euler_tiled` from ``S_init`` (not modified): fills
+    ``F[n]`` (interior) with ``fly_n`` if given, the checkpoints ``CK[k]`` = state at step
+    ``k K`` if given; returns the sum of the flying populations (padded grid)."""
+    from .macro import _tiled
+    shape = C.shape[1:]
+    F = np.zeros((0,) + shape) if F is None else F
+    CK = np.zeros((0, 2) + shape) if CK is None else CK
+    S = np.array(S_init, dtype=float, order="C", copy=True)
+    return _tiled.euler_tiled(C, S, int(n_steps), _tiled.wavefront_depth(shape[1]), bool(flush), F, 0, CK, int(K))
 
 
 # ------------------------------------------------------------------------------------
@@ -319,18 +342,31 @@ class SortieAdjoint:
     # -------------------------------------------------------------------------------
     def _kernels(self):
         if self.backend == "numba":
-            return _forward_store_nb, _backward_nb
+            tiled, flush = self._tiled(), bool(getattr(self.model, "flush_subnormals", False))
+            fwd = lambda *a, **k: _forward_store_nb(*a, tiled=tiled, flush=flush, **k)  # noqa: E731
+            return fwd, _backward_nb
         return _forward_store_py, _backward_py
+
+    def _tiled(self) -> bool:
+        """Whether the forward passes run the tiled kernel (the model's ``kernel`` choice on
+        its padded grid; see :func:`hive_supervisor.macro.integrators.use_tiled`)."""
+        from .macro.integrators import use_tiled
+        m = self.model
+        return self.backend == "numba" and use_tiled((m.ny + 2, m.nx + 2), getattr(m, "kernel", "auto"),
+                                                     bool(getattr(m, "flush_subnormals", False)))
 
     def _setup(self, params):
         m = self.model
         p = params.for_rows(self.layout.num_rows)
         st = m.stencil(p)
-        nsub = m.substeps(p)
+        nsub = m.substeps(p, st) if m.scheme in ("fine", "accurate") else m.substeps(p)
         dt = m.dt / nsub
         n_steps = m.steps_per_sortie * nsub
-        coeffs = m.euler_coefficients(st, dt)
         fly0 = np.pad(m.initial_fly(self.n_robots).reshape(m.ny, m.nx), 1)
+        if st.rates.shape[0] == 8:    # the 9-point stencil: one packed array (11, ny+2, nx+2)
+            from .macro.ninepoint import coefficients9
+            return p, st, dt, n_steps, coefficients9(m.grid, st, m.k_fly, dt, m.failure_rate), fly0
+        coeffs = m.euler_coefficients(st, dt)
         return p, st, dt, n_steps, coeffs, fly0
 
     def visits(self, params: SortieParams) -> np.ndarray:
@@ -338,6 +374,10 @@ class SortieAdjoint:
         ``model.sortie_visits`` to rounding; used to check the two agree)."""
         fwd, _ = self._kernels()
         p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
+        if isinstance(coeffs, np.ndarray):      # 9-point
+            _, acc = self._forward9(coeffs, fly0, n_steps)
+            acc = np.ascontiguousarray(acc[1:-1, 1:-1]).reshape(-1)
+            return self.model.aggregate(dt * st.k_hov * acc)
         F, acc = fwd(*coeffs, fly0, n_steps)
         m = self.model
         acc = np.ascontiguousarray(acc[1:-1, 1:-1]).reshape(-1)
@@ -382,12 +422,17 @@ class SortieAdjoint:
         m = self.model
         p, st, dt, n_steps, coeffs, fly0 = self._setup(params)
         K = self.segment_length(n_steps)
+        if isinstance(coeffs, np.ndarray):      # 9-point (hive_supervisor.macro.ninepoint)
+            return self._forward9_state(p, st, dt, coeffs, fly0, n_steps, K)
         if K:
             C = np.ascontiguousarray(np.stack(coeffs))
             S_init = np.zeros((2,) + fly0.shape)
             S_init[0] = fly0
             CK = np.empty(((n_steps + K - 1) // K, 2) + fly0.shape)
-            acc_pad = _forward_ckpt_c(C, S_init, n_steps, K, CK)
+            if self._tiled():
+                acc_pad = _tiled_forward(C, S_init, n_steps, getattr(m, "flush_subnormals", False), CK=CK, K=K)
+            else:
+                acc_pad = _forward_ckpt_c(C, S_init, n_steps, K, CK)
             acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
             visits = m.aggregate(dt * st.k_hov * acc)
             return visits, (p, st, dt, coeffs, ("checkpoints", C, CK, K, n_steps), acc)
@@ -397,6 +442,81 @@ class SortieAdjoint:
         visits = m.aggregate(dt * st.k_hov * acc)
         return visits, (p, st, dt, coeffs, F, acc)
 
+    def _forward9(self, C, fly0, n_steps, F=None):
+        """Stored forward pass of the 9-point recursion: ``(F, acc)`` (padded grids)."""
+        from .macro import ninepoint as nine
+        if F is None or F.shape != (n_steps,) + fly0.shape:
+            F = np.empty((n_steps,) + fly0.shape)
+        if self.backend == "numba" and nine._nb is not None:
+            S_init = np.zeros((2,) + fly0.shape)
+            S_init[0] = fly0
+            return F, nine.forward_store9(C, S_init, n_steps, F)
+        F, acc, _, _ = nine.forward_store_py(C, fly0, n_steps, F)
+        return F, acc
+
+    def _forward9_state(self, p, st, dt, C, fly0, n_steps, K):
+        """:meth:`forward` for the 9-point stencil (stored or checkpointed)."""
+        from .macro import ninepoint as nine
+        m = self.model
+        if K and nine._nb is not None:
+            S_init = np.zeros((2,) + fly0.shape)
+            S_init[0] = fly0
+            CK = np.empty(((n_steps + K - 1) // K, 2) + fly0.shape)
+            acc_pad = nine.forward_ckpt9(C, S_init, n_steps, K, CK)
+            F = ("checkpoints9", C, CK, K, n_steps)
+        else:
+            buf = self._pool.pop() if self._pool else None
+            F, acc_pad = self._forward9(C, fly0, n_steps, buf)
+        acc = np.ascontiguousarray(acc_pad[1:-1, 1:-1]).reshape(-1)
+        return m.aggregate(dt * st.k_hov * acc), (p, st, dt, C, F, acc)
+
+    def _backward9(self, state, g_int, g_pad, lam):
+        """:meth:`backward` for the 9-point stencil: the sums of
+        :func:`hive_supervisor.macro.ninepoint.backward_py` give ``dL/dr_k = dt (P_k - P_self)``
+        for each of the 8 directions, ``dL/dloss = -dt P_self`` and
+        ``dL/dk_hov = dt (P_hov - P_self) + dt g acc`` (times ``q`` and the hover rescaling
+        under failures, as for the 5-point stencil)."""
+        from .macro import ninepoint as nine
+        m = self.model
+        p, st, dt, C, F, acc = state
+        if lam > 0:
+            q = math.exp(-lam * dt)
+            kf0 = np.pad(np.where(m.grid.flower, dt * m.k_fly, 0.0).reshape(m.ny, m.nx), 1)
+            s_hov = failure_hover_scale(kf0, q)
+            gk = np.ascontiguousarray(np.pad((dt * st.k_hov).reshape(m.ny, m.nx), 1) * g_pad)
+        else:
+            gk = np.ascontiguousarray(C[10] * g_pad)
+        shape = C.shape[1:]
+        if isinstance(F, tuple):      # checkpoints: recompute each segment, last first
+            _, C, CK, K, n_steps = F
+            L = np.zeros((2,) + shape)
+            P = np.zeros((10,) + shape)
+            Fseg = np.empty((K,) + shape)
+            for seg in range(CK.shape[0] - 1, -1, -1):
+                ns = min(K, n_steps - seg * K)
+                nine.segment9(C, CK[seg], ns, Fseg)
+                nine.backward_seg9(C, Fseg, ns, gk, L, P)
+        else:
+            if self.backend == "numba" and nine._nb is not None:
+                L = np.zeros((2,) + shape)
+                P = np.zeros((10,) + shape)
+                nine.backward_seg9(C, F, F.shape[0], gk, L, P)
+            else:
+                P = nine.backward_py(C, F, gk)
+            if (len(self._pool) + 1) * F.nbytes <= POOL_BYTES:
+                self._pool.append(F)
+        cut = lambda z: np.ascontiguousarray(z[1:-1, 1:-1]).reshape(-1)
+        S = [cut(P[k]) for k in range(10)]
+        dr = dt * (np.stack(S[1:9]) - S[0][None, :])                # DIRECTIONS9 order
+        dloss = -dt * S[0]
+        dkh = dt * (S[9] - S[0]) + dt * g_int * acc
+        if lam > 0:
+            dr = q * dr
+            dloss = q * dloss
+            dkh = dt * (q * S[9] / cut(s_hov) - q * S[0]) + dt * g_int * acc
+        return np.array([float((dr * d_r).sum() + dloss @ d_l + dkh @ d_k)
+                         for d_r, d_l, d_k in self._dstencil(p)])
+
     def backward(self, state, dL_dV) -> np.ndarray:
         """Gradient of ``L = sum_i dL_dV[i] V_i`` wrt the continuous parameters
         (:attr:`names` order), from the ``state`` of :meth:`forward`. The state is
@@ -404,11 +524,13 @@ class SortieAdjoint:
         _, bwd = self._kernels()
         m = self.model
         p, st, dt, coeffs, F, acc = state
-        a, cW, cE, cS, cN, kf, kh = coeffs
         g = np.asarray(dL_dV, dtype=float).reshape(-1)
         g_int = m.grid.to_internal(g)
         g_pad = np.pad(g_int.reshape(m.ny, m.nx), 1)
         lam = float(getattr(m, "failure_rate", 0.0))
+        if isinstance(coeffs, np.ndarray):      # 9-point (hive_supervisor.macro.ninepoint)
+            return self._backward9(state, g_int, g_pad, lam)
+        a, cW, cE, cS, cN, kf, kh = coeffs
         if lam > 0:   # coefficients of q P with the hover variable rescaled (integrators docstring)
             q = math.exp(-lam * dt)
             kf0 = np.pad(np.where(m.grid.flower, dt * m.k_fly, 0.0).reshape(m.ny, m.nx), 1)
@@ -421,9 +543,13 @@ class SortieAdjoint:
             L = np.zeros((2,) + a.shape)
             P = np.zeros((6,) + a.shape)
             Fseg = np.empty((K,) + a.shape)
+            tiled, flush = self._tiled(), bool(getattr(m, "flush_subnormals", False))
             for seg in range(CK.shape[0] - 1, -1, -1):
                 ns = min(K, n_steps - seg * K)
-                _segment_c(C, CK[seg], ns, Fseg)
+                if tiled:
+                    _tiled_forward(C, CK[seg], ns, flush, F=Fseg[:ns])
+                else:
+                    _segment_c(C, CK[seg], ns, Fseg)
                 _backward_seg_c(C, Fseg, ns, gk, L, P)
         else:
             P = bwd(a, cW, cE, cS, cN, kf, kh, F, gk)

@@ -5,7 +5,8 @@
 #   scripts/run_experiment.sh [--scenario NAME|PATH] [--shards K] [--out DIR] [--domain-id ID]
 #                             [--seed S] [--budget B] [--robots N] [--sortie-duration T]
 #                             [--sorties BETA] [--strategy open|closed] [--optimizer NAME]
-#                             [--sortie-timeout SEC] [--wind-estimation] [--target-margin FRAC]
+#                             [--sortie-timeout SEC] [--wind-estimation] [--estimate-failures]
+#                             [--target-margin FRAC]
 #                             [--via auto|ros2|venv] [--key-file PATH] [--fresh]
 #
 # Defaults: the built-in wind scenario, 1 shard, seed 0, --out out/experiment-<scenario>-seed<S>
@@ -51,7 +52,7 @@ HIVE_EXTRA=()
 KEY_FILE=""
 VIA=auto
 
-usage() { sed -n '2,37p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,38p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { printf 'run_experiment: %s\n' "$*" >&2; exit 2; }
 need() { [[ $# -ge 2 && -n "$2" ]] || die "$1 needs a value"; }
 # Option values are checked here, so that nothing but a plain number or word reaches a node's
@@ -78,6 +79,7 @@ while [[ $# -gt 0 ]]; do
         --sortie-timeout) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "sortie_timeout:=$(as_float "$2")"); shift 2 ;;
         --target-margin) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "target_margin:=$(as_float "$2")"); shift 2 ;;
         --wind-estimation) HIVE_EXTRA+=(-p "wind_estimation:=true"); shift ;;
+        --estimate-failures) HIVE_EXTRA+=(-p "estimate_failures:=true"); shift ;;
         --fresh) HIVE_EXTRA+=(-p "fresh:=true"); shift ;;
         --key-file) need "$@"; KEY_FILE="$2"; shift 2 ;;
         --via) need "$@"; VIA="$2"; shift 2 ;;

@@ -14,7 +14,15 @@ against the field layout the shard got from field_world and raises
   number of time steps; ``k_fly > 0`` with ``k_fly * time_step <= 1``;
 * ``sortie_count >= 1`` and ``1 <= sortie_index <= sortie_count``;
 * ``shard_count`` equal to the shard's own (and ``shard_index`` of the shard inside it);
-* ``experiment_id`` non-empty and, when the shard is bound to one, equal to it.
+* ``experiment_id`` non-empty and, when the shard is bound to one, equal to it;
+* ``failure_rate`` (lambda, 1/s, issue 12): finite, ``>= 0``, ``lambda * time_step <= 1``;
+* with ``battery`` true: ``battery_capacity_mean > 0``, ``battery_capacity_sd >= 0``,
+  ``0 <= battery_capacity_min <= battery_capacity_mean``, ``battery_drain_flying > 0``,
+  ``battery_drain_hovering >= 0``, ``battery_return_speed > 0``, ``battery_margin >= 0``, all
+  finite (the checks of the scenario's ``swarm.battery``); with ``battery`` false every
+  ``battery_*`` field must be 0 (a value there with the battery off is an inconsistent
+  message, refused rather than silently ignored);
+* ``upload_period`` (batched uploads, not flown by this code yet): finite, ``>= 0``.
 
 :class:`BroadcastTracker` decides what a shard does with each valid broadcast: it
 follows one experiment (the configured id, or the first one it sees) and flies each
@@ -64,16 +72,50 @@ class Broadcast:
     beacon_y: float
     switch_row: int
     seed: int
+    failure_rate: float = 0.0            # lambda [1/s] (issue 12); 0 = no failures
+    battery: bool = False                # energy-limited return on (the battery_* fields apply)
+    battery_capacity_mean: float = 0.0   # [s of flight]
+    battery_capacity_sd: float = 0.0     # [s]
+    battery_capacity_min: float = 0.0    # [s]
+    battery_drain_flying: float = 0.0    # [s/s]
+    battery_drain_hovering: float = 0.0  # [s/s]
+    battery_return_speed: float = 0.0    # ft/s here (the message: m/s; bee_agent.wire converts)
+    battery_margin: float = 0.0          # [s]
+    upload_period: float = 0.0           # batched uploads [s] (another feature's; 0 = one upload)
 
     @classmethod
     def from_params(cls, params: SortieParams, *, experiment_id: str, sortie_index: int, sortie_count: int,
                     robot_count: int, shard_count: int, sortie_duration: float, time_step: float,
-                    k_fly: float, seed: int) -> "Broadcast":
-        """The broadcast the hive sends for ``params`` (hive side)."""
+                    k_fly: float, seed: int, failure_rate: float = 0.0, battery=None) -> "Broadcast":
+        """The broadcast the hive sends for ``params`` (hive side); ``battery`` a
+        :class:`field_world.scenario.BatterySpec` or None (ft, s)."""
+        bat = {}
+        if battery is not None:
+            bat = dict(battery=True, battery_capacity_mean=float(battery.capacity_mean),
+                       battery_capacity_sd=float(battery.capacity_sd),
+                       battery_capacity_min=float(battery.capacity_min),
+                       battery_drain_flying=float(battery.drain_flying),
+                       battery_drain_hovering=float(battery.drain_hovering),
+                       battery_return_speed=float(battery.return_speed), battery_margin=float(battery.margin))
         return cls(str(experiment_id), int(sortie_index), int(sortie_count), int(robot_count), int(shard_count),
                    float(sortie_duration), float(time_step), float(k_fly), float(params.speed),
                    float(params.diffusion), np.array(params.hover_rate_per_row, dtype=float),
-                   float(params.beacon_x), float(params.beacon_y), int(params.switch_row), int(seed))
+                   float(params.beacon_x), float(params.beacon_y), int(params.switch_row), int(seed),
+                   failure_rate=float(failure_rate), **bat)
+
+    def battery_spec(self):
+        """The :class:`field_world.scenario.BatterySpec` the shard flies (None without the
+        battery; assumes a validated broadcast, lengths in ft)."""
+        if not self.battery:
+            return None
+        from field_world.scenario import BatterySpec
+
+        return BatterySpec(capacity_mean=float(self.battery_capacity_mean),
+                           capacity_sd=float(self.battery_capacity_sd),
+                           capacity_min=float(self.battery_capacity_min),
+                           drain_flying=float(self.battery_drain_flying),
+                           drain_hovering=float(self.battery_drain_hovering),
+                           return_speed=float(self.battery_return_speed), margin=float(self.battery_margin))
 
     def params(self) -> SortieParams:
         """The motion parameters as :class:`SortieParams` (assumes a validated broadcast)."""
@@ -149,12 +191,42 @@ def validate_broadcast(b: Broadcast, layout, *, shard_index: int | None = None, 
     if not 1 <= int(b.switch_row) <= q:
         raise BroadcastRejected("switch_row", f"r_v={b.switch_row} outside 1..{q} (the rows)")
     seed_value(b.seed, "seed", error=BroadcastRejected)
+    lam = _finite(b.failure_rate, "failure_rate", nonneg=True)
+    if lam * dt > 1:
+        raise BroadcastRejected("failure_rate", f"failure_rate*time_step = {lam * dt} exceeds 1 (not a probability)")
+    validate_battery_fields(b)
+    _finite(b.upload_period, "upload_period", nonneg=True)
     try:
         params = b.params()
         params.check(num_rows=q, dt=dt)
     except ParamsError as exc:   # pragma: no cover - the checks above come first
         raise BroadcastRejected("hover_rate_per_row", str(exc)) from None
     return params
+
+
+BATTERY_FIELDS = ("battery_capacity_mean", "battery_capacity_sd", "battery_capacity_min", "battery_drain_flying",
+                  "battery_drain_hovering", "battery_return_speed", "battery_margin")
+
+
+def validate_battery_fields(b) -> None:
+    """The battery fields of ``b`` (module docstring); :class:`BroadcastRejected` naming the field."""
+    if not isinstance(b.battery, (bool, np.bool_)):
+        raise BroadcastRejected("battery", f"expected true or false, got {b.battery!r}")
+    if not b.battery:
+        for name in BATTERY_FIELDS:
+            x = _finite(getattr(b, name), name)
+            if x != 0.0:
+                raise BroadcastRejected(name, f"{x} given while battery is false (inconsistent; 0 when off)")
+        return
+    mean = _finite(b.battery_capacity_mean, "battery_capacity_mean", positive=True)
+    _finite(b.battery_capacity_sd, "battery_capacity_sd", nonneg=True)
+    lo = _finite(b.battery_capacity_min, "battery_capacity_min", nonneg=True)
+    if lo > mean:
+        raise BroadcastRejected("battery_capacity_min", f"{lo} exceeds battery_capacity_mean {mean}")
+    _finite(b.battery_drain_flying, "battery_drain_flying", positive=True)
+    _finite(b.battery_drain_hovering, "battery_drain_hovering", nonneg=True)
+    _finite(b.battery_return_speed, "battery_return_speed", positive=True)
+    _finite(b.battery_margin, "battery_margin", nonneg=True)
 
 
 class BroadcastTracker:

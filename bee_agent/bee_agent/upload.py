@@ -29,6 +29,13 @@ class Upload:
     visits_per_cell: np.ndarray
     simulated_time: float = 0.0
     wall_time: float = 0.0
+    robots_landed: int = 0
+    """Robots of the share back at the hive (not failed) at the end of the sortie (issue 12);
+    ``<= robots_flown``; the hive's failure estimate counts them."""
+    batch_index: int = 0
+    """0-based batch of the shard's uploads in this sortie (0: one upload, today's)."""
+    final: bool = True
+    """The shard's last upload of the sortie (always true with one upload)."""
 
     def same_content(self, other: "Upload") -> bool:
         """True when both carry the same data (the timing fields ignored: a resend of the
@@ -36,4 +43,6 @@ class Upload:
         return (self.experiment_id == other.experiment_id and self.sortie_index == other.sortie_index
                 and self.shard_index == other.shard_index and self.shard_count == other.shard_count
                 and self.robots_flown == other.robots_flown and self.nx == other.nx and self.ny == other.ny
+                and self.robots_landed == other.robots_landed and self.batch_index == other.batch_index
+                and bool(self.final) == bool(other.final)
                 and np.array_equal(self.visits_per_cell, other.visits_per_cell))

@@ -43,6 +43,8 @@ Schema (keys marked * are optional)::
       targets: {uniform: 100} | {per_cultivar: {1: 100, 2: 50}} | {per_row: [..Q values..]}
       shared_k_hov*: true                    # one k_hov for every row (Sections V-A, V-C)
       strategy*: open | closed               # default open
+      estimate_failures*: false              # closed loop: plan with the failure rate estimated
+                                             #   from the robots that come back (issue 12)
     bounds*:                                 # defaults: the paper's ranges (Section V)
       v: [1, 10]
       D: [3, 5]
@@ -238,6 +240,9 @@ class ObjectiveSpec:
     targets: dict
     shared_k_hov: bool = True
     strategy: str = "open"
+    estimate_failures: bool = False
+    """``objective.estimate_failures``: the closed loop plans each sortie with the failure
+    rate estimated from the robots that came back, not ``swarm.failure_rate`` (issue 12)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -511,7 +516,7 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
         _check_keys(units, "units", (), ("length", "time"))
 
     obj = _require_mapping(raw["objective"], "objective")
-    _check_keys(obj, "objective", ("metric", "sorties", "targets"), ("shared_k_hov", "strategy"))
+    _check_keys(obj, "objective", ("metric", "sorties", "targets"), ("shared_k_hov", "strategy", "estimate_failures"))
     if obj["metric"] not in METRICS:
         raise ScenarioError(f"objective.metric: expected one of {', '.join(METRICS)}, got {obj['metric']!r}")
     sorties = _number(obj["sorties"], "objective.sorties", integer=True, positive=True)
@@ -523,6 +528,9 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
     strategy = obj.get("strategy", "open")
     if strategy not in STRATEGIES:
         raise ScenarioError(f"objective.strategy: expected one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    estimate_failures = obj.get("estimate_failures", False)
+    if not isinstance(estimate_failures, bool):
+        raise ScenarioError(f"objective.estimate_failures: expected true or false, got {estimate_failures!r}")
 
     layout = _layout_from_field(raw["field"], obj["targets"])
 
@@ -578,7 +586,7 @@ def scenario_from_mapping(raw, source="<mapping>") -> Scenario:
         wind = _pair(raw["wind"], "wind")
 
     objective = ObjectiveSpec(metric=obj["metric"], sorties=sorties, targets=dict(obj["targets"]),
-                              shared_k_hov=shared, strategy=strategy)
+                              shared_k_hov=shared, strategy=strategy, estimate_failures=estimate_failures)
     return Scenario(name=name, description=str(raw.get("description", "")), layout=layout, swarm=swarm,
                     objective=objective, bounds=bounds, wind=wind, source=source, raw=_deepcopy(raw))
 

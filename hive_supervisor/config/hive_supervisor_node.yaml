@@ -8,6 +8,7 @@ hive_supervisor_node:
     budget: 0               # macro evaluations per plan call (0 = the node's default DEFAULT_NODE_BUDGET = 1500: ~2 min on wind)
     seed: 0                 # planner seed and the swarm's base RNG seed (broadcast)
     wind_estimation: false  # closed loop: fit the unknown wind to the uploads and plan with it
+    estimate_failures: false # closed loop: plan with the failure rate estimated from the robots that come back (or the scenario's objective.estimate_failures)
     scheme: paper           # macro-model rate scheme: paper | upwind | upwind-corrected | fine | accurate
     accounting: cumulative  # cumulative | paper-eq17
     horizon: single         # closed loop: single (the paper) | remaining (receding horizon)

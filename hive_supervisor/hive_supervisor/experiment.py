@@ -146,7 +146,8 @@ def upload_record(up) -> dict:
     return {"type": "upload", "experiment_id": up.experiment_id, "sortie": int(up.sortie_index),
             "shard": int(up.shard_index), "shard_count": int(up.shard_count), "robots_flown": int(up.robots_flown),
             "nx": int(up.nx), "ny": int(up.ny), "visits_per_cell": np.asarray(up.visits_per_cell, dtype=float),
-            "simulated_time": float(up.simulated_time), "wall_time": float(up.wall_time)}
+            "simulated_time": float(up.simulated_time), "wall_time": float(up.wall_time),
+            "robots_landed": int(up.robots_landed), "batch_index": int(up.batch_index), "final": bool(up.final)}
 
 
 def upload_from_record(r: dict) -> Upload:
@@ -154,7 +155,9 @@ def upload_from_record(r: dict) -> Upload:
     return Upload(experiment_id=str(r["experiment_id"]), sortie_index=int(r["sortie"]), shard_index=int(r["shard"]),
                   shard_count=int(r["shard_count"]), robots_flown=int(r["robots_flown"]), nx=int(r["nx"]),
                   ny=int(r["ny"]), visits_per_cell=np.asarray(r["visits_per_cell"], dtype=float),
-                  simulated_time=float(r.get("simulated_time", 0.0)), wall_time=float(r.get("wall_time", 0.0)))
+                  simulated_time=float(r.get("simulated_time", 0.0)), wall_time=float(r.get("wall_time", 0.0)),
+                  robots_landed=int(r.get("robots_landed", 0)), batch_index=int(r.get("batch_index", 0)),
+                  final=bool(r.get("final", True)))
 
 
 def describe_params(p) -> str:
@@ -549,7 +552,8 @@ class Experiment:
         b = Broadcast.from_params(params, experiment_id=self.experiment_id, sortie_index=j,
                                   sortie_count=self.sortie_count, robot_count=self.robots,
                                   shard_count=self.shard_count, sortie_duration=sw.sortie_duration, time_step=sw.dt,
-                                  k_fly=sw.k_fly, seed=self.seed)
+                                  k_fly=sw.k_fly, seed=self.seed, failure_rate=sw.failure_rate,
+                                  battery=sw.battery)
         if j not in self._journaled_broadcasts:
             self._journal({"type": "broadcast", "sortie": j})
             self._journaled_broadcasts.add(j)
@@ -567,12 +571,14 @@ class Experiment:
     def _close_sortie(self, j, total, uploads, wait_s):
         """Record sortie ``j``'s total with the strategy and add its entry and log row."""
         st = self.strategy
-        st.record_upload(j, total)
+        st.record_upload(j, total, robots_flown=sum(int(u.robots_flown) for u in uploads.values()),
+                         robots_returned=sum(int(u.robots_landed) for u in uploads.values()))
         plan_s = self._plan_times.get(j, 0.0)
         entry = sortie_entry(st, j, plan_wall_time=plan_s, micro_wall_time=wait_s)
         row = SortieLogRow(sortie=j, params=st.records[j - 1].params.to_mapping(), visits=float(total.sum()),
                            metrics=entry["metrics_after"], plan_s=plan_s, wait_s=wait_s,
-                           shards={str(k): {"robots": u.robots_flown, "visits": float(np.sum(u.visits_per_cell)),
+                           shards={str(k): {"robots": u.robots_flown, "landed": u.robots_landed,
+                                            "visits": float(np.sum(u.visits_per_cell)),
                                             "wall_time": u.wall_time} for k, u in sorted(uploads.items())})
         with self.lock:
             self.entries.append(entry)

@@ -51,6 +51,7 @@ from .uploads import DUPLICATE, UploadRejected
 
 DEFAULTS = {
     "scenario": "wind", "strategy": "", "optimizer": "", "budget": 0, "seed": 0, "wind_estimation": False,
+    "estimate_failures": False,
     "scheme": "paper", "accounting": "cumulative", "horizon": "single", "target_margin": 0.0,
     "shard_count": 1, "sortie_timeout": 120.0, "layout_timeout": 60.0, "out_dir": "", "experiment_id": "",
     "robots": 0, "sortie_duration": 0.0, "sorties": 0, "plots": True, "key_file": "", "shard_loss_timeout": 5.0,

@@ -17,6 +17,8 @@ SPECS = {
     "budget": ParamSpec(f"macro evaluations per plan call (0: {DEFAULT_NODE_BUDGET})", range=(0, _BIG)),
     "seed": ParamSpec("planner seed and the swarm's base RNG seed (broadcast)", range=(0, 2**63 - 1)),
     "wind_estimation": ParamSpec("closed loop: fit the unknown wind to the uploads and plan with it"),
+    "estimate_failures": ParamSpec("closed loop: plan with the robot failure rate estimated from the robots "
+                                   "that come back (false: the scenario's objective.estimate_failures)"),
     "scheme": ParamSpec("macro-model rate scheme: paper | upwind | upwind-corrected | fine | accurate"),
     "accounting": ParamSpec("multi-sortie accounting: cumulative | paper-eq17"),
     "horizon": ParamSpec("closed loop: single (the paper) | remaining (receding horizon)"),

@@ -10,6 +10,7 @@ in process and over ROS 2.
 
 from __future__ import annotations
 
+from .failure_estimation import FailureEstimator
 from .optimize import OPTIMIZERS, Planner
 from .strategy import HORIZONS, MODES, SortieStrategy
 from .wind_estimation import DriftEstimator
@@ -33,7 +34,8 @@ def build_planner(scenario, *, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0,
 def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budget=None, seed=0,
                    wind_estimation=False, scheme="paper", accounting="cumulative", horizon="single",
                    robots=None, optimizer_options=None, estimator_scheme=None, progress=None,
-                   target_margin=0.0, reuse_library=False, plan_time_limit=None) -> SortieStrategy:
+                   target_margin=0.0, reuse_library=False, plan_time_limit=None,
+                   estimate_failures=None) -> SortieStrategy:
     """A :class:`SortieStrategy` for ``scenario``.
 
     Parameters
@@ -57,6 +59,12 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
     reuse_library : adjoint only: one single-sortie library per drift estimate shared by the
         closed-loop plans, plus warm starts (default False; other parameters when True).
     plan_time_limit : seconds per plan, then the best plan so far (default None: no limit).
+    estimate_failures : bool or None
+        Closed loop only: estimate the robot failure rate from the robots that come back
+        (:class:`hive_supervisor.failure_estimation.FailureEstimator`) and plan each sortie
+        with the estimate instead of the scenario's rate (default None: the scenario's
+        ``objective.estimate_failures``, itself default false; False: plan with the scenario's
+        rate, as before).
     """
     mode = strategy or scenario.objective.strategy
     if mode not in MODES:
@@ -72,6 +80,13 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         if mode != "closed":
             raise ValueError("wind_estimation: only meaningful with the closed-loop strategy")
         estimator = DriftEstimator(scenario, scheme=estimator_scheme or scheme, robots=planner.robots)
+    if estimate_failures is None:
+        estimate_failures = bool(getattr(scenario.objective, "estimate_failures", False))
+    failure_estimator = None
+    if estimate_failures:
+        if mode != "closed":
+            raise ValueError("estimate_failures: only meaningful with the closed-loop strategy")
+        failure_estimator = FailureEstimator(scenario, scheme=scheme, robots=planner.robots)
     n_plan = scenario.objective.sorties if mode == "open" or horizon == "remaining" else 1
     settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget_for(n_plan),
                 "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
@@ -82,17 +97,21 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         settings["reuse_library"] = True
     if plan_time_limit is not None:
         settings["plan_time_limit"] = float(plan_time_limit)
+    if estimate_failures:
+        settings["estimate_failures"] = True
     return SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
-                          predictor=planner.predict, settings=settings)
+                          predictor=planner.predict, settings=settings, failure_estimator=failure_estimator)
 
 
 def strategy_from_settings(scenario, settings: dict, *, budget: int) -> SortieStrategy:
     """:func:`build_strategy` from the hive node's parameters (``strategy``, ``optimizer``,
     ``seed``, ``wind_estimation``, ``scheme``, ``accounting``, ``horizon``,
-    ``target_margin``; an empty ``strategy``/``optimizer`` means the default)."""
+    ``target_margin``, ``estimate_failures``; an empty ``strategy``/``optimizer`` means the
+    default; ``estimate_failures`` is on when the parameter or the scenario's
+    ``objective.estimate_failures`` is true)."""
     kw = {"optimizer": settings["optimizer"]} if settings.get("optimizer") else {}
     return build_strategy(scenario, strategy=settings.get("strategy") or None, budget=budget,
                           seed=settings.get("seed", 0), wind_estimation=settings.get("wind_estimation", False),
                           scheme=settings.get("scheme", "paper"), accounting=settings.get("accounting", "cumulative"),
                           horizon=settings.get("horizon", "single"), target_margin=settings.get("target_margin", 0.0),
-                          **kw)
+                          estimate_failures=bool(settings.get("estimate_failures", False)) or None, **kw)

@@ -232,6 +232,11 @@ def sortie_entry(strategy, j: int, *, plan_wall_time: float, micro_wall_time: fl
     if predicted is not None:
         entry["predicted_metrics_after"] = metrics.all_metrics(after - visits + predicted,
                                                                layout.target_visits_per_cell)
+    if rec.robots_flown is not None:
+        entry["robots_flown"] = int(rec.robots_flown)
+        entry["robots_returned"] = int(rec.robots_returned)
+    if "failure_estimate" in rec.extra:
+        entry["failure_estimate"] = dict(rec.extra["failure_estimate"])
     return entry
 
 
@@ -243,7 +248,7 @@ def closed_loop_record(strategy, sorties, *, seed, shard_count, robots, true_win
         final_drift = [float(x) for x in est.estimate([r.params for r in strategy.records],
                                                       [r.uploaded_visits for r in strategy.records])]
     total = strategy.recorded_visits
-    return {
+    record = {
         "mode": strategy.mode,
         "horizon": strategy.horizon,
         "seed": int(seed),
@@ -258,6 +263,10 @@ def closed_loop_record(strategy, sorties, *, seed, shard_count, robots, true_win
         "final_drift_estimate": final_drift,
         "wall_time": wall_time,
     }
+    fest = getattr(strategy, "failure_estimator", None)
+    if fest is not None and strategy.records:
+        record["final_failure_estimate"] = fest.estimate(strategy.records).as_dict()
+    return record
 
 
 # ------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bee_agent.broadcast import Broadcast
+from bee_agent.broadcast import BATTERY_FIELDS, Broadcast
 from bee_agent.upload import Upload
 from bee_agent.wire import broadcast_to_wire
 from field_world.ros_convert import f64_array, to_numpy
@@ -40,6 +40,11 @@ def broadcast_to_msg(b: Broadcast, *, stamp=None, frame_id: str = "field"):
     msg.beacon_y = float(b.beacon_y)
     msg.switch_row = int(b.switch_row)
     msg.seed = int(b.seed)
+    msg.failure_rate = float(b.failure_rate)
+    msg.battery = bool(b.battery)
+    for name in BATTERY_FIELDS:
+        setattr(msg, name, float(getattr(b, name)))
+    msg.upload_period = float(b.upload_period)
     return msg
 
 
@@ -50,7 +55,8 @@ def upload_from_msg(msg) -> Upload:
         shard_index=int(msg.shard_index), shard_count=int(msg.shard_count),
         robots_flown=int(msg.robots_flown), nx=int(msg.nx), ny=int(msg.ny),
         visits_per_cell=to_numpy(msg.visits_per_cell, np.float64),
-        simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time))
+        simulated_time=float(msg.simulated_time), wall_time=float(msg.wall_time),
+        robots_landed=int(msg.robots_landed), batch_index=int(msg.batch_index), final=bool(msg.final))
 
 
 def status_msg(status, *, stamp=None):

@@ -17,7 +17,12 @@ sortie at a time::
   ``horizon="single"`` (the paper) it optimises sortie ``j`` alone; with
   ``horizon="remaining"`` it optimises sorties ``j..beta`` jointly and flies the
   first (receding horizon). An optional ``drift_estimator`` fits the unknown wind to
-  the uploads and hands it to the planner, which puts it into ``k^v``.
+  the uploads and hands it to the planner, which puts it into ``k^v``. An optional
+  ``failure_estimator`` (``estimate_failures``, issue 12:
+  :class:`hive_supervisor.failure_estimation.FailureEstimator`) estimates the robot
+  failure rate from the robots that came back in sorties ``1..j-1`` (maximum likelihood)
+  and the planner plans sortie ``j`` with it instead of the scenario's (unknown) rate;
+  without it the planner uses the scenario's rate.
 
 The planner is any object with
 ``plan(initial_visits, n_sorties, *, sortie_index, drift) -> list[SortieParams]``
@@ -54,13 +59,15 @@ class SortieRecord:
     uploaded_visits: np.ndarray | None = None    # what the swarm recorded (sum over shards)
     drift_estimate: tuple | None = None          # wind estimate used to plan this sortie
     extra: dict = field(default_factory=dict)    # planner diagnostics (evaluations, trace, ...)
+    robots_flown: int | None = None              # robots flown (sum over shards) once uploaded
+    robots_returned: int | None = None           # of those, back at the hive (not failed)
 
 
 class SortieStrategy:
     """Drives beta sorties of a scenario; see the module docstring."""
 
     def __init__(self, scenario, planner, *, mode: str = "closed", horizon: str = "single",
-                 drift_estimator=None, predictor=None, settings: dict | None = None):
+                 drift_estimator=None, predictor=None, settings: dict | None = None, failure_estimator=None):
         if mode not in MODES:
             raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
         if horizon not in HORIZONS:
@@ -71,6 +78,9 @@ class SortieStrategy:
         self.mode = mode
         self.horizon = horizon
         self.drift_estimator = drift_estimator
+        if failure_estimator is not None and mode != "closed":
+            raise ValueError("estimate_failures: only meaningful with the closed-loop strategy")
+        self.failure_estimator = failure_estimator
         self.predictor = predictor          # callable(params, drift) -> predicted visits (M,), optional
         self.sortie_count = scenario.objective.sorties
         self.settings = dict(settings or {})   # how it was built (recorded in result files)
@@ -116,6 +126,9 @@ class SortieStrategy:
             return self.records[j - 1].params
         drift = self._current_drift()
         extra = {}
+        lam, est = None, None
+        if self.failure_estimator is not None:
+            lam, est = self.failure_estimator.rate_for_planning(self.records)
         if self.mode == "open":
             if self._open_plan is None:
                 self._open_plan = list(self.planner.plan(np.zeros(self.layout.num_cells), self.sortie_count,
@@ -124,10 +137,16 @@ class SortieStrategy:
             params = self._open_plan[j - 1]
         else:
             n = 1 if self.horizon == "single" else self.sortie_count - j + 1
-            plan = self.planner.plan(self.recorded_visits, n, sortie_index=j, drift=drift)
+            kw = {} if lam is None else {"failure_rate": lam}
+            plan = self.planner.plan(self.recorded_visits, n, sortie_index=j, drift=drift, **kw)
             params = plan[0]
             extra = dict(getattr(self.planner, "last_info", {}) or {})
-        predicted = self.predictor(params, drift) if self.predictor is not None else None
+        if est is not None:
+            extra["failure_estimate"] = {**est.as_dict(), "planned_with": float(lam)}
+        predicted = None
+        if self.predictor is not None:
+            predicted = self.predictor(params, drift) if lam is None else self.predictor(params, drift,
+                                                                                         failure_rate=lam)
         self.records.append(SortieRecord(index=j, params=params, predicted_visits=predicted,
                                          drift_estimate=drift, extra=extra))
         return params
@@ -150,8 +169,10 @@ class SortieStrategy:
         self.records.append(SortieRecord(index=j, params=params, predicted_visits=predicted,
                                          drift_estimate=drift, extra=dict(extra or {})))
 
-    def record_upload(self, sortie_index: int, visits) -> bool:
-        """Record the swarm's visits of sortie ``sortie_index`` (summed over shards).
+    def record_upload(self, sortie_index: int, visits, *, robots_flown=None, robots_returned=None) -> bool:
+        """Record the swarm's visits of sortie ``sortie_index`` (summed over shards), and the
+        robots flown and back (not failed), summed over shards, when known (the failure
+        estimate counts them).
 
         Returns True when recorded, False for an exact duplicate of an upload already
         recorded (idempotent). Raises :class:`UploadError` -- and changes nothing --
@@ -166,6 +187,12 @@ class SortieStrategy:
             if np.array_equal(rec.uploaded_visits, arr):
                 return False
             raise UploadError("sortie_index", f"sortie {sortie_index} already has a different upload (stale)")
+        if robots_flown is not None:
+            flown = int(robots_flown)
+            back = flown if robots_returned is None else int(robots_returned)
+            if not 0 <= back <= flown:
+                raise UploadError("robots_landed", f"{back} robots back of {flown} flown")
+            rec.robots_flown, rec.robots_returned = flown, back
         rec.uploaded_visits = arr
         return True
 

@@ -20,7 +20,8 @@ stale (an earlier sortie) or not broadcast yet; ``shard_count`` differs from the
 hive's; ``shard_index`` out of range or a different upload for a shard that already
 uploaded; ``nx``/``ny`` differ from the layout; ``visits_per_cell`` of the wrong
 length, negative, NaN or infinite; ``robots_flown`` differs from the shard's share
-(when the collector knows the robot count).
+(when the collector knows the robot count); ``robots_landed`` (robots back, not failed,
+issue 12) exceeds ``robots_flown``.
 """
 
 from __future__ import annotations
@@ -145,6 +146,9 @@ class UploadCollector:
             if int(up.robots_flown) != share:
                 raise UploadRejected("robots_flown", f"shard {k} should fly {share} of {self.robot_count} robots, "
                                                      f"upload says {up.robots_flown}")
+        if not 0 <= int(up.robots_landed) <= int(up.robots_flown):
+            raise UploadRejected("robots_landed", f"{up.robots_landed} robots back of {up.robots_flown} flown "
+                                                  f"(must be 0..robots_flown)")
         if self.steps is not None:
             total = float(np.sum(up.visits_per_cell))
             if total > int(up.robots_flown) * self.steps:
@@ -169,7 +173,7 @@ class UploadCollector:
         v.setflags(write=False)
         stored = Upload(up.experiment_id, int(up.sortie_index), int(up.shard_index), int(up.shard_count),
                         int(up.robots_flown), int(up.nx), int(up.ny), v, float(up.simulated_time),
-                        float(up.wall_time))
+                        float(up.wall_time), int(up.robots_landed), int(up.batch_index), bool(up.final))
         self._sorties[stored.sortie_index].uploads[stored.shard_index] = stored
         return ACCEPTED
 

@@ -38,6 +38,8 @@ ARGUMENTS = [
     ("seed", "0", "planner seed and the swarm's base RNG seed"),
     ("out_dir", "", "folder for the hive's result files (empty = none)"),
     ("wind_estimation", "false", "closed loop: fit the unknown wind to the uploads (true/false)"),
+    ("estimate_failures", "false", "closed loop: plan with the failure rate estimated from the robots that come "
+                                   "back (true/false)"),
     ("robots", "0", "override N (0 = the scenario's)"),
     ("sortie_duration", "0.0", "override t_s in s (0 = the scenario's)"),
     ("sorties", "0", "override beta (0 = the scenario's)"),
@@ -114,6 +116,7 @@ def _nodes(context):
     out_dir = os.path.abspath(arg["out_dir"]) if arg["out_dir"] else ""
     hive_params = {"scenario": scenario, "shard_count": shards, "seed": _int("seed", arg["seed"], 0, 2**63 - 1),
                    "out_dir": out_dir, "wind_estimation": _bool("wind_estimation", arg["wind_estimation"]),
+                   "estimate_failures": _bool("estimate_failures", arg["estimate_failures"]),
                    "robots": _int("robots", arg["robots"]),
                    "sortie_duration": _float("sortie_duration", arg["sortie_duration"]),
                    "sorties": _int("sorties", arg["sorties"]), "budget": _int("budget", arg["budget"])}

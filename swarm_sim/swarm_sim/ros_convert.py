@@ -12,7 +12,7 @@ import numpy as np
 
 from field_world.ros_convert import f64_array, to_numpy
 
-from bee_agent.broadcast import Broadcast
+from bee_agent.broadcast import BATTERY_FIELDS, Broadcast
 from bee_agent.upload import Upload
 from bee_agent.wire import broadcast_from_wire
 
@@ -26,7 +26,8 @@ def broadcast_from_msg(msg) -> Broadcast:
         time_step=float(msg.time_step), k_fly=float(msg.k_fly), speed=float(msg.speed),
         diffusion=float(msg.diffusion), hover_rate_per_row=to_numpy(msg.hover_rate_per_row, np.float64),
         beacon_x=float(msg.beacon_x), beacon_y=float(msg.beacon_y), switch_row=int(msg.switch_row),
-        seed=int(msg.seed)))
+        seed=int(msg.seed), failure_rate=float(msg.failure_rate), battery=bool(msg.battery),
+        upload_period=float(msg.upload_period), **{name: float(getattr(msg, name)) for name in BATTERY_FIELDS}))
 
 
 def upload_to_msg(up: Upload, *, stamp=None):
@@ -46,6 +47,9 @@ def upload_to_msg(up: Upload, *, stamp=None):
     msg.visits_per_cell = f64_array(up.visits_per_cell)
     msg.simulated_time = float(up.simulated_time)
     msg.wall_time = float(up.wall_time)
+    msg.robots_landed = int(up.robots_landed)
+    msg.batch_index = int(up.batch_index)
+    msg.final = bool(up.final)
     return msg
 
 

@@ -10,6 +10,16 @@ model (eq. 2, :class:`swarm_sim.micro.MicroModel`) from the random stream
 ``(seed, sortie_index, run 0, shard k)`` and returns the upload
 (:class:`bee_agent.upload.Upload`).
 
+Robot failures and the battery (issue 12) come with the broadcast (``failure_rate``,
+``battery``/``battery_*``; the shard flies what the hive broadcasts, as it flies its motion
+parameters): the micro model's failure test and energy-limited return
+(:mod:`swarm_sim.micro`). The upload's ``robots_landed`` counts the share's robots that came
+back, i.e. did not fail (``n - n_failed``: landed early on low energy, or still out at
+``t_s`` and uploading then); its visits are the visits made, as before. A battery
+broadcast to a shard configured with ``backend="numba"`` is refused (field ``battery``: the
+battery runs on the numpy backend only); with the battery the live-view hook is not used
+(the model's chunked loop does not run the battery).
+
 ``swarm_sim_node`` wraps one shard for DDS; ``pollinate.inprocess`` runs ``K`` of them
 in one process. Both fly a sortie identically.
 """
@@ -18,7 +28,7 @@ from __future__ import annotations
 
 import time
 
-from bee_agent.broadcast import BroadcastTracker
+from bee_agent.broadcast import BroadcastRejected, BroadcastTracker
 from bee_agent.params import SortieParams
 from bee_agent.shares import shard_share
 from bee_agent.upload import Upload
@@ -62,15 +72,22 @@ class Shard:
         """``("fly", params)`` for a new sortie to fly, ``("ignore", reason)`` for a duplicate
         or stale one; raises :class:`bee_agent.broadcast.BroadcastRejected` (naming the field)
         for an invalid or foreign one. State changes only on ``"fly"``."""
+        if getattr(broadcast, "battery", False) and self.backend == "numba":
+            raise BroadcastRejected("battery", "this shard runs the numba backend; the battery (energy-limited "
+                                               "return) flies on the numpy backend only (backend auto or numpy)")
         return self.tracker.decide(broadcast)
 
     def model(self, broadcast) -> MicroModel:
-        """The micro model for the broadcast's ``k_fly``, ``t_s`` and ``dt`` (kept while they stay)."""
-        key = (broadcast.k_fly, broadcast.sortie_duration, broadcast.time_step)
+        """The micro model for the broadcast's ``k_fly``, ``t_s``, ``dt``, failure rate and battery
+        (kept while they stay)."""
+        battery = broadcast.battery_spec() if hasattr(broadcast, "battery_spec") else None
+        failure_rate = float(getattr(broadcast, "failure_rate", 0.0))
+        key = (broadcast.k_fly, broadcast.sortie_duration, broadcast.time_step, failure_rate, battery)
         model = self._models.get(key)
         if model is None:
             model = MicroModel(self.layout, k_fly=broadcast.k_fly, sortie_duration=broadcast.sortie_duration,
-                               dt=broadcast.time_step, wind=self.wind, boundary=self.boundary, backend=self.backend)
+                               dt=broadcast.time_step, wind=self.wind, boundary=self.boundary, backend=self.backend,
+                               failure_rate=failure_rate, battery=battery)
             self._models = {key: model}
         return model
 
@@ -79,14 +96,17 @@ class Shard:
         ``progress``: the live-view hook of :meth:`MicroModel.simulate` (changes no result)."""
         t0 = time.monotonic()
         model = self.model(broadcast)
-        visits = model.run_sortie(params, broadcast.robot_count, seed=broadcast.seed,
-                                  sortie_index=broadcast.sortie_index, run_index=0, shard_index=self.shard_index,
-                                  shard_count=self.shard_count, progress=progress)
+        if model.battery is not None:
+            progress = None                 # (the live view's chunked loop does not run the battery)
+        res = model.simulate(params, broadcast.robot_count, seed=broadcast.seed,
+                             sortie_index=broadcast.sortie_index, run_index=0, shard_index=self.shard_index,
+                             shard_count=self.shard_count, progress=progress)
         return Upload(experiment_id=broadcast.experiment_id, sortie_index=int(broadcast.sortie_index),
                       shard_index=self.shard_index, shard_count=self.shard_count,
                       robots_flown=self.share(broadcast.robot_count), nx=self.layout.nx, ny=self.layout.ny,
-                      visits_per_cell=visits, simulated_time=model.steps * model.dt,
-                      wall_time=time.monotonic() - t0)
+                      visits_per_cell=res.visits, simulated_time=model.steps * model.dt,
+                      wall_time=time.monotonic() - t0, robots_landed=int(res.n_robots - res.n_failed),
+                      batch_index=0, final=True)
 
     def warm_up(self) -> None:
         """Load/compile the micro model's kernels (a one-robot, one-step sortie) before the

@@ -308,6 +308,57 @@ class MacroModel:
 
     def _simulate_battery(self, params, n_robots, t=None):
         """:meth:`simulate` with the battery approximation (class docstring)."""
+        st, fly0, P, n_steps, dt, S, _ = self._battery_share_out(params, n_robots, t)
+        m = self.num_internal
+        lam = self.failure_rate
+        tn = dt * np.arange(n_steps + 1)
+        w = S * np.exp(-lam * tn)
+        # recorded: the robot out at t_n uploads at min(tau, t_s) if it has not failed by then
+        rho = np.empty(n_steps + 1)
+        rho[n_steps] = S[n_steps] * math.exp(-lam * tn[n_steps])
+        for n in range(n_steps - 1, -1, -1):
+            rho[n] = rho[n + 1] + (S[n] - S[n + 1]) * math.exp(-lam * tn[n + 1])
+        # pass 2: weighted quadratures
+        s = np.concatenate([fly0, np.zeros(m)])
+        acc_w, acc_r = np.zeros(m), np.zeros(m)
+        for n in range(n_steps):
+            acc_w += w[n] * s[:m]
+            acc_r += rho[n] * s[:m]
+            s = P @ s
+        fly, hov = w[n_steps] * s[:m], w[n_steps] * s[m:]
+        lost = float(dt * st.loss @ acc_w)
+        visits = self.aggregate(dt * st.k_hov * acc_w)
+        recorded = self.aggregate(dt * st.k_hov * acc_r) if lam > 0 else visits
+        fly_field = self.aggregate(fly)
+        if not self.grid.uniform:
+            lost += float(fly.sum() - fly_field.sum())
+        failed = float(fly0.sum() * (1.0 - math.exp(-lam * tn[n_steps]))) if lam > 0 else 0.0
+        return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=visits, lost=lost, steps=n_steps,
+                           recorded_visits=recorded, failed=failed)
+
+    def return_time_distribution(self, params, n_robots, *, t=None):
+        """When the robots of one sortie come home under the battery approximation (class
+        docstring), for the failure estimate (:mod:`hive_supervisor.failure_estimation`):
+        ``(times, weights)``, the distribution of the time ``T`` a robot is out (exposed to
+        failures). A robot heads home between ``t_n`` and ``t_{n+1}`` with probability
+        ``S_n - S_{n+1}`` and flies home for the mean distance of the robots out over the
+        return speed, ``d_n / u``: ``T = min(t_s, t_{n+1} + d_n / u)``; the robots still out at
+        ``t_s`` (``S_N``) have ``T = t_s``. Weights sum to ``S_0`` (1 unless the hive start
+        is already below the threshold). Without the battery: ``([t_s], [1])``."""
+        tt = self.steps_per_sortie * self.dt if t is None else self._euler_steps(t) * self.dt
+        if self.battery is None:
+            return np.array([tt]), np.array([1.0])
+        _, _, _, n_steps, dt, S, dbar = self._battery_share_out(params, n_robots, t)
+        tn = dt * np.arange(n_steps + 1)
+        ts = tn[n_steps]
+        times = np.minimum(ts, tn[1:] + dbar[:-1] / self.battery.return_speed)
+        weights = S[:-1] - S[1:]
+        return np.append(times, ts), np.append(weights, S[n_steps])
+
+    def _battery_share_out(self, params, n_robots, t=None):
+        """Pass 1 of the battery approximation (class docstring): ``(stencil, fly0, P, n_steps,
+        dt, S, dbar)`` with ``S_n`` the share still out at ``t_n`` and ``dbar_n`` the mean
+        distance of the robots out from the hive centre."""
         from scipy.special import ndtr
 
         bat = self.battery
@@ -340,31 +391,7 @@ class MacroModel:
         else:
             S = (bat.capacity_mean > G).astype(float)
         S = np.where(G < bat.capacity_min, 1.0, S)
-        lam = self.failure_rate
-        tn = dt * np.arange(n_steps + 1)
-        w = S * np.exp(-lam * tn)
-        # recorded: the robot out at t_n uploads at min(tau, t_s) if it has not failed by then
-        rho = np.empty(n_steps + 1)
-        rho[n_steps] = S[n_steps] * math.exp(-lam * tn[n_steps])
-        for n in range(n_steps - 1, -1, -1):
-            rho[n] = rho[n + 1] + (S[n] - S[n + 1]) * math.exp(-lam * tn[n + 1])
-        # pass 2: weighted quadratures
-        s = np.concatenate([fly0, np.zeros(m)])
-        acc_w, acc_r = np.zeros(m), np.zeros(m)
-        for n in range(n_steps):
-            acc_w += w[n] * s[:m]
-            acc_r += rho[n] * s[:m]
-            s = P @ s
-        fly, hov = w[n_steps] * s[:m], w[n_steps] * s[m:]
-        lost = float(dt * st.loss @ acc_w)
-        visits = self.aggregate(dt * st.k_hov * acc_w)
-        recorded = self.aggregate(dt * st.k_hov * acc_r) if lam > 0 else visits
-        fly_field = self.aggregate(fly)
-        if not self.grid.uniform:
-            lost += float(fly.sum() - fly_field.sum())
-        failed = float(fly0.sum() * (1.0 - math.exp(-lam * tn[n_steps]))) if lam > 0 else 0.0
-        return MacroResult(fly=fly_field, hover=self.aggregate(hov), visits=visits, lost=lost, steps=n_steps,
-                           recorded_visits=recorded, failed=failed)
+        return st, fly0, P, n_steps, dt, S, D / out
 
     def sortie_recorded_visits(self, params, n_robots) -> np.ndarray:
         """Expected visits per cell uploaded at the end of one sortie (made by robots that

@@ -43,6 +43,10 @@ DEFAULT_BUDGET = {k: 3 * v for k, v in DEFAULT_BUDGET_PER_SORTIE.items()}
 """Default budgets of a 3-sortie plan (the paper's open-loop cases)."""
 
 
+#: What a plan's ``last_info["battery"]`` says on a scenario with a battery.
+BATTERY_FALLBACK = ("not modelled by the planner: no adjoint of the battery approximation; planned with "
+                    "unlimited energy")
+
 MODEL_CACHE_SIZE = 8
 """Macro models a :class:`Planner` keeps (one per drift estimate, least recently used dropped)."""
 
@@ -141,30 +145,36 @@ class Planner:
         """The evaluation budget of a plan of ``n_sorties`` sorties."""
         return self.budget if self.budget is not None else default_budget(self.optimizer_name, n_sorties)
 
-    def model(self, drift=None):
-        """The macro model the hive plans with (cached per drift, the last
-        :data:`MODEL_CACHE_SIZE` drifts), with the scenario's robot failure rate (its loss
-        term: the plan maximises the visits made; gradients stay exact)."""
+    def model(self, drift=None, failure_rate=None):
+        """The macro model the hive plans with (cached per drift and failure rate, the last
+        :data:`MODEL_CACHE_SIZE`), with the scenario's robot failure rate -- or ``failure_rate``
+        when given (the closed loop's estimate, :mod:`hive_supervisor.failure_estimation`) -- as
+        its loss term (the plan maximises the visits made; gradients stay exact).
+
+        The scenario's battery is **not** modelled by the planner: the adjoint gradient
+        (:mod:`hive_supervisor.gradient`) has no adjoint of the battery approximation, so the
+        planner falls back to unlimited energy and says so in every plan's ``last_info``
+        (``battery: "not modelled ..."``)."""
         from ..macro import MacroModel
 
-        key = (0.0, 0.0) if drift is None else (float(drift[0]), float(drift[1]))
+        sw = self.scenario.swarm
+        lam = float(getattr(sw, "failure_rate", 0.0)) if failure_rate is None else float(failure_rate)
+        key = ((0.0, 0.0) if drift is None else (float(drift[0]), float(drift[1]))) + (lam,)
         if key in self._models:
             self._models.move_to_end(key)
         else:
             while len(self._models) >= MODEL_CACHE_SIZE:
                 self._models.popitem(last=False)
-            sw = self.scenario.swarm
             self._models[key] = MacroModel(self.layout, k_fly=sw.k_fly, sortie_duration=sw.sortie_duration,
                                            dt=sw.dt, scheme=self.scheme, integrator=self.integrator,
-                                           drift=key, backend=self.backend,
-                                           failure_rate=getattr(sw, "failure_rate", 0.0))
+                                           drift=key[:2], backend=self.backend, failure_rate=lam)
         return self._models[key]
 
-    def predict(self, params, drift=None) -> np.ndarray:
+    def predict(self, params, drift=None, failure_rate=None) -> np.ndarray:
         """Macro prediction of one sortie's visits (the strategy's ``predictor``)."""
-        return self.model(drift).sortie_visits(params.for_rows(self.layout.num_rows), self.robots)
+        return self.model(drift, failure_rate).sortie_visits(params.for_rows(self.layout.num_rows), self.robots)
 
-    def library_key(self, drift, budget: int, n_sorties: int = 1) -> tuple:
+    def library_key(self, drift, budget: int, n_sorties: int = 1, failure_rate=None) -> tuple:
         """What a plan's quasi-random library depends on (``reuse_library``): the drift
         estimate, scheme, integrator, backend, scenario and field, robots, bounds, seed and
         library size (from the budget and ``library_fraction``) -- not the sortie index nor
@@ -173,14 +183,17 @@ class Planner:
         sw = self.scenario.swarm
         lib_size = max(2 * int(n_sorties), int(self.optimizer.library_fraction * int(budget)))
         bounds = tuple(sorted((k, tuple(np.ravel(v).tolist())) for k, v in self.scenario.bounds.items()))
-        return (d, self.scheme, self.integrator, self.backend, self.scenario.name, self.layout.num_cells,
+        lam = float(getattr(sw, "failure_rate", 0.0)) if failure_rate is None else float(failure_rate)
+        return (d, lam, self.scheme, self.integrator, self.backend, self.scenario.name, self.layout.num_cells,
                 float(sw.k_fly), float(sw.sortie_duration), float(sw.dt), self.robots, bounds,
                 bool(self.space.shared_k_hov), self.seed, lib_size)
 
-    def plan(self, initial_visits, n_sorties, *, sortie_index=1, drift=None) -> list:
+    def plan(self, initial_visits, n_sorties, *, sortie_index=1, drift=None, failure_rate=None) -> list:
+        """Optimise ``n_sorties`` sorties from ``initial_visits``; ``failure_rate`` (1/s): plan
+        with this rate instead of the scenario's (None: the scenario's)."""
         t0 = time.perf_counter()
         rng = sortie_rng(self.seed, sortie_index)
-        model = self.model(drift)
+        model = self.model(drift, failure_rate)
         evaluator = Evaluator(model, self.robots, shared_k_hov=self.space.shared_k_hov)
         if self.plan_time_limit is not None:
             evaluator.deadline = t0 + self.plan_time_limit
@@ -197,7 +210,7 @@ class Planner:
             kwargs["library_rng"] = np.random.default_rng(
                 np.random.SeedSequence(entropy=self.seed, spawn_key=lib_stream))
         if reuse:
-            key = self.library_key(drift, budget, n_sorties)
+            key = self.library_key(drift, budget, n_sorties, failure_rate)
             entry = self._libraries.get(key)
             if entry is not None:
                 self._libraries.move_to_end(key)
@@ -220,6 +233,10 @@ class Planner:
             info.update(library_reused=entry is not None, libraries_cached=len(self._libraries))
         if self.plan_time_limit is not None:
             info.update(plan_time_limit=self.plan_time_limit, time_limited=bool(evaluator.time_limited))
+        if failure_rate is not None or model.failure_rate > 0:
+            info["failure_rate"] = float(model.failure_rate)
+        if getattr(self.scenario.swarm, "battery", None) is not None:
+            info["battery"] = BATTERY_FALLBACK
         info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=budget,
                     wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
                     n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],

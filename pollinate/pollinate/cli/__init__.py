@@ -1,4 +1,5 @@
-"""``pollinate``: the offline tools (layout, evaluate, compare, optimize, reproduce, bench, fidelity, animate).
+"""``pollinate``: the offline tools (layout, evaluate, compare, optimize, reproduce, bench, fidelity, animate,
+failures-report).
 
 Each subcommand is a module of this package with ``add_parser(subparsers)`` and
 ``run(args) -> int``. A bad option or input file ends with one line naming it and
@@ -11,7 +12,8 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("layout", "evaluate", "compare", "optimize", "reproduce", "bench", "fidelity", "animate")
+SUBCOMMANDS = ("layout", "evaluate", "compare", "optimize", "reproduce", "bench", "fidelity", "animate",
+               "failures_report")
 
 
 def build_parser() -> argparse.ArgumentParser:

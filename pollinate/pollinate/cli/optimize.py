@@ -39,6 +39,10 @@ def add_parser(sub):
     p.add_argument("--seed", type=int, default=0, help="seed of the optimiser and of the micro model (default 0)")
     p.add_argument("--wind-estimation", action="store_true",
                    help="closed loop: fit the wind to the uploads before each sortie and plan with it")
+    p.add_argument("--estimate-failures", action="store_true",
+                   help="closed loop: estimate the robot failure rate from the robots that come back and plan "
+                        "each sortie with it instead of the scenario's (default: the scenario's "
+                        "objective.estimate_failures)")
     p.add_argument("--horizon", choices=HORIZONS, default="single",
                    help="closed loop: optimise the next sortie alone (single, the paper) or all remaining "
                         "sorties and fly the first (remaining)")
@@ -124,7 +128,7 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                       scheme="paper", accounting="cumulative", horizon="single", robots=None, shards=1,
                       validation_runs=30, out=None, plots=True, optimizer_options=None, progress=True,
                       estimator_scheme=None, target_margin=0.0, reuse_library=False,
-                      plan_time_limit=None, journal=False, fresh=False) -> dict:
+                      plan_time_limit=None, journal=False, fresh=False, estimate_failures=None) -> dict:
     """The whole ``pollinate optimize`` run as a function (used by ``pollinate reproduce``).
 
     Open loop: the plan of every sortie. Closed loop: the experiment engine flies each
@@ -152,7 +156,8 @@ def optimize_scenario(scenario, *, strategy=None, optimizer="adjoint", budget=No
                            wind_estimation=wind_estimation, scheme=scheme, accounting=accounting, horizon=horizon,
                            robots=n, optimizer_options=optimizer_options, progress=prog,
                            estimator_scheme=estimator_scheme, target_margin=target_margin,
-                           reuse_library=reuse_library, plan_time_limit=plan_time_limit)
+                           reuse_library=reuse_library, plan_time_limit=plan_time_limit,
+                           estimate_failures=estimate_failures)
     t0 = time.perf_counter()
     if mode == "open":
         params = strat.open_loop_plan()
@@ -207,6 +212,8 @@ def run(args) -> int:
     mode = args.strategy or scenario.objective.strategy
     if args.wind_estimation and mode != "closed":
         raise ValueError("--wind-estimation needs --strategy closed")
+    if (args.estimate_failures or scenario.objective.estimate_failures) and mode != "closed":
+        raise ValueError("--estimate-failures needs --strategy closed")
     if args.shards < 1:
         raise ValueError("--shards must be >= 1")
     if args.budget is not None and args.budget < 1:
@@ -228,7 +235,8 @@ def run(args) -> int:
                             horizon=args.horizon, robots=args.robots, shards=args.shards,
                             validation_runs=args.validation_runs, out=args.out, plots=not args.no_plots,
                             target_margin=args.target_margin, reuse_library=args.reuse_library,
-                            plan_time_limit=args.plan_time_limit, journal=True)
+                            plan_time_limit=args.plan_time_limit, journal=True,
+                            estimate_failures=True if args.estimate_failures else None)
     m = res["macro"]
     print(f"{scenario.name}: {mode} loop, {res['settings']['optimizer']}, {res['evaluations']} macro evaluations, "
           f"{res['wall_time_optimization']:.1f} s")

@@ -146,3 +146,35 @@ def test_micro_returns_with_battery_estimated_through_the_macro_return_times():
     assert naive.rate < 0.75 * lam
     times, weights = est.returns_of(recs[0]).times, est.returns_of(recs[0]).weights
     assert weights.sum() == pytest.approx(1.0) and times.max() <= 60.0 + 1e-9
+
+
+def test_closed_loop_with_the_estimate_resumes_from_its_journal(tmp_path):
+    """The estimate rests on the journaled uploads' robots_landed: a run cut after every journal
+    line and resumed ends with the uninterrupted run's records (plans, returns, estimates)."""
+    import json
+    import os
+
+    import yaml
+
+    from hive_supervisor.journal import JOURNAL_NAME
+    from hive_supervisor.planning import build_strategy
+    from pollinate.inprocess import run_closed_loop_in_process
+    from test_journal import comparable
+
+    raw = yaml.safe_load(open(os.path.join(os.path.dirname(__file__), "data", "ros_small.yaml")))
+    raw["swarm"]["failure_rate"] = 0.02
+    sc = scenario_from_mapping(raw)
+    make = lambda: build_strategy(sc, strategy="closed", budget=8, seed=2, estimate_failures=True)  # noqa: E731
+    ref_dir = tmp_path / "ref"
+    ref = comparable(run_closed_loop_in_process(sc, make(), seed=2, shard_count=2, journal_dir=str(ref_dir)))
+    assert ref["sorties"][1]["failure_estimate"]["rule"] == "mle"
+    assert ref["final_failure_estimate"]["flown"] == 600
+    lines = (ref_dir / JOURNAL_NAME).read_bytes().split(b"\n")[:-1]
+    ups = [json.loads(x) for x in lines if json.loads(x)["type"] == "upload"]
+    assert all(0 < u["robots_landed"] < u["robots_flown"] for u in ups)
+    for k in range(1, len(lines)):
+        out = tmp_path / f"cut{k}"
+        out.mkdir()
+        (out / JOURNAL_NAME).write_bytes(b"\n".join(lines[:k]) + b"\n")
+        rec = run_closed_loop_in_process(sc, make(), seed=2, shard_count=2, journal_dir=str(out))
+        assert comparable(rec) == ref, f"cut after line {k}"

@@ -544,6 +544,13 @@ class Experiment:
             verb = "from the journal; planned in"
         self._plan_s = self._plan_times.get(j, 0.0)
         drift = st.records[j - 1].drift_estimate
+        extra = st.records[j - 1].extra or {}
+        if j == 1 and "battery" in extra:
+            self.log.warning(f"the planner does not model the scenario's battery ({extra['battery']})")
+        fest = extra.get("failure_estimate")
+        if fest is not None:
+            self.log.info(f"sortie {j}: planned with failure rate {fest['planned_with']:.6g} 1/s (estimate from "
+                          f"{fest['returned']} of {fest['flown']} robots back, {fest['rule']})")
         self.log.info(f"sortie {j}/{self.sortie_count}: {describe_params(params)} ({verb} {self._plan_s:.2f} s"
                       + (f", drift estimate ({drift[0]:.2f}, {drift[1]:.2f}) ft/s" if drift else "") + ")")
         if self._stop.is_set() or self.finished:      # interrupted while planning: the plan is journaled

@@ -6,7 +6,7 @@
 
 Arguments (``ros2 launch pollinate experiment.launch.py --show-args``): ``scenario`` (a built-in
 name or a scenario YAML path), ``shards`` (K), ``seed``, ``out_dir`` (where the hive writes its
-result files; empty = nowhere), ``wind_estimation`` (true/false), and the quick-run overrides
+result files; empty = nowhere), ``wind_estimation`` and ``estimate_failures`` (true/false), and the quick-run overrides
 ``robots`` (N), ``sortie_duration`` (t_s, s), ``sorties`` (beta), ``budget`` (macro evaluations
 per plan; 0 = each setting's default), ``key_file`` (the run's signing key: every broadcast and
 upload is signed, docs/SECURITY.md; default ``<out_dir>/run.key``, created when missing). Each node reads its parameter file from

@@ -39,7 +39,7 @@ def test_failures_report_numbers(tmp_path, capsys):
 
     out = tmp_path / "report.json"
     argv = ["failures-report", "--cases", "IV", "--conditions", "failures,both", "--runs", str(RUNS), "--budget",
-            str(BUDGET), "--robots", str(ROBOTS), "--sorties", "1", "--seed", str(SEED), "--json", str(out)]
+            str(BUDGET), "--robots", str(ROBOTS), "--sorties", "1", "--seed", str(SEED), "--scheme", "paper", "--plan-scheme", "paper", "--json", str(out)]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "| IV | lambda = 1/600 s |" in text and "load average" in text

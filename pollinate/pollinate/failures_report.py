@@ -21,7 +21,9 @@ gives
   same (run once, shown in both columns). The planner does not model the battery (no
   adjoint of its approximation; it plans with unlimited energy and says so).
 
-Run time is bounded by ``runs`` (micro runs per case and condition), ``budget`` (macro
+The agreement's macro scheme is ``scheme`` (default ``accurate``, the closest to the micro
+model; ``paper`` is the paper's, ~10 % off on these plans); the planner's is ``plan_scheme``
+(default ``paper``, as the hive node's). Run time is bounded by ``runs`` (micro runs per case and condition), ``budget`` (macro
 evaluations per plan) and the optional ``robots``/``sorties`` overrides.
 """
 
@@ -111,8 +113,8 @@ def closed_loop(scenario, *, estimate: bool, budget: int, seed: int, scheme: str
             "flown": int(sum(e.get("robots_flown", 0) for e in rec["sorties"]))}
 
 
-def failures_report(*, cases=CASES, conditions=CONDITIONS, runs=5, budget=100, seed=0, scheme="paper",
-                    robots=None, sorties=None, progress=None) -> dict:
+def failures_report(*, cases=CASES, conditions=CONDITIONS, runs=5, budget=100, seed=0, scheme="accurate",
+                    plan_scheme="paper", robots=None, sorties=None, progress=None) -> dict:
     """Every case x condition: :func:`agreement` and the closed loops with and without the
     estimate. Returns ``{"rows": [...], "settings": {...}, "wall_time": s}``."""
     from .cli.common import resolve_params
@@ -128,9 +130,9 @@ def failures_report(*, cases=CASES, conditions=CONDITIONS, runs=5, budget=100, s
             agr = agreement(sc, plan, runs=runs, seed=seed, scheme=scheme)
             if progress:
                 progress(f"Table {table}, {cond}: macro vs micro {100 * agr['l1']:.2f} %")
-            known = closed_loop(sc, estimate=False, budget=budget, seed=seed, scheme=scheme)
+            known = closed_loop(sc, estimate=False, budget=budget, seed=seed, scheme=plan_scheme)
             if sc.swarm.failure_rate > 0:
-                est = closed_loop(sc, estimate=True, budget=budget, seed=seed, scheme=scheme)
+                est = closed_loop(sc, estimate=True, budget=budget, seed=seed, scheme=plan_scheme)
             else:
                 est = dict(known, lambda_hat=0.0, same_as_known=True)
             if progress:
@@ -140,7 +142,8 @@ def failures_report(*, cases=CASES, conditions=CONDITIONS, runs=5, budget=100, s
                          "sorties_plan": len(plan), "sorties_closed": sc.objective.sorties,
                          "agreement": agr, "closed_known": known, "closed_estimated": est})
     return {"rows": rows, "wall_time": time.perf_counter() - t0,
-            "settings": {"runs": runs, "budget": budget, "seed": seed, "scheme": scheme, "robots": robots,
+            "settings": {"runs": runs, "budget": budget, "seed": seed, "scheme": scheme, "plan_scheme": plan_scheme,
+                         "robots": robots,
                          "sorties": sorties}}
 
 

@@ -26,8 +26,10 @@ def add_parser(sub):
     p.add_argument("--budget", type=int, default=100, metavar="EVALS",
                    help="macro evaluations per closed-loop plan (default 100)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="micro and planner seed (default 0)")
-    p.add_argument("--scheme", choices=SCHEMES, default="paper",
-                   help="macro scheme of the agreement and of the planner (default paper)")
+    p.add_argument("--scheme", choices=SCHEMES, default="accurate",
+                   help="macro scheme compared with the micro model (default accurate, the closest)")
+    p.add_argument("--plan-scheme", choices=SCHEMES, default="paper",
+                   help="macro scheme the closed loop's planner uses (default paper, the hive node's default)")
     p.add_argument("--cases", default="II,III,IV", metavar="LIST",
                    help="comma-separated tables out of II, III, IV (default all)")
     p.add_argument("--conditions", default="none,failures,battery,both", metavar="LIST",
@@ -65,14 +67,15 @@ def run(args) -> int:
     cases = [c for c in fr.CASES if c[0] in tables]
     t0 = time.time()
     res = fr.failures_report(cases=cases, conditions=conditions, runs=args.runs, budget=args.budget, seed=args.seed,
-                             scheme=args.scheme, robots=args.robots, sorties=args.sorties,
+                             scheme=args.scheme, plan_scheme=args.plan_scheme, robots=args.robots, sorties=args.sorties,
                              progress=lambda msg: print(f"  {msg}", file=sys.stderr, flush=True))
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     res["machine"] = {"machine": platform.machine(), "cores": os.cpu_count(),
                       "load_average": [round(x, 2) for x in load], "date_utc": time.strftime("%Y-%m-%d %H:%M UTC",
                                                                                           time.gmtime(t0))}
     print(f"Macro ({args.scheme}) vs the mean of {args.runs} micro runs (seed {args.seed}), cumulative visits made, L1 "
-          f"over flower cells / micro total; closed loop in process, budget {args.budget} per plan.")
+          f"over flower cells / micro total; closed loop in process, planner {args.plan_scheme}, budget "
+          f"{args.budget} per plan.")
     print(fr.format_report(res))
     m = res["machine"]
     print(f"\n{m['date_utc']}, {m['machine']}, {m['cores']} cores, load average "

@@ -177,3 +177,32 @@ def test_engine_broadcasts_the_scenario_rate_and_battery_and_records_returns():
     rec = st.records[0]
     assert rec.robots_flown == 300 and 0 < rec.robots_returned < 300
     assert st.records[0].extra["battery"].startswith("not modelled by the planner")
+
+
+def test_estimate_failures_option_checked_everywhere(capsys, tmp_path):
+    import yaml
+
+    from field_world.scenario import ScenarioError
+    from hive_supervisor.planning import build_strategy, strategy_from_settings
+    from pollinate.cli import main
+
+    raw = yaml.safe_load(open(SMALL))
+    raw["objective"]["estimate_failures"] = "yes"
+    with pytest.raises(ScenarioError, match=r"^objective\.estimate_failures: expected true or false"):
+        scenario_from_mapping(raw)
+    raw["objective"]["estimate_failures"] = True
+    sc = scenario_from_mapping(raw)
+    assert sc.objective.estimate_failures is True
+    assert build_strategy(sc, strategy="closed", budget=4).failure_estimator is not None     # the scenario's key
+    assert build_strategy(sc, strategy="closed", budget=4, estimate_failures=False).failure_estimator is None
+    with pytest.raises(ValueError, match="^estimate_failures: only meaningful with the closed-loop strategy"):
+        build_strategy(sc, strategy="open", budget=4)
+    plain = load_scenario(SMALL)
+    cfg = {"strategy": "closed", "optimizer": "", "seed": 0, "estimate_failures": True}
+    st = strategy_from_settings(plain, cfg, budget=4)                                        # the hive parameter
+    assert st.failure_estimator is not None and st.settings["estimate_failures"] is True
+    assert strategy_from_settings(plain, dict(cfg, estimate_failures=False), budget=4).failure_estimator is None
+    assert main(["optimize", "--scenario", SMALL, "--strategy", "open", "--estimate-failures", "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--estimate-failures" in err[0]

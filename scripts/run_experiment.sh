@@ -5,7 +5,8 @@
 #   scripts/run_experiment.sh [--scenario NAME|PATH] [--shards K] [--out DIR] [--domain-id ID]
 #                             [--seed S] [--budget B] [--robots N] [--sortie-duration T]
 #                             [--sorties BETA] [--strategy open|closed] [--optimizer NAME]
-#                             [--sortie-timeout SEC] [--wind-estimation] [--target-margin FRAC]
+#                             [--sortie-timeout SEC] [--wind-estimation] [--estimate-failures]
+#                             [--target-margin FRAC]
 #                             [--via auto|ros2|venv] [--key-file PATH] [--fresh]
 #                             [--on-shard-loss fail|reassign] [--shard-loss-timeout SEC]
 #                             [--upload-period SEC] [--plan-at-landed-fraction FRAC] [--plan-deadline SEC]
@@ -93,6 +94,7 @@ while [[ $# -gt 0 ]]; do
         --sortie-timeout) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "sortie_timeout:=$(as_float "$2")"); shift 2 ;;
         --target-margin) need "$@"; float_opt "$1" "$2"; HIVE_EXTRA+=(-p "target_margin:=$(as_float "$2")"); shift 2 ;;
         --wind-estimation) HIVE_EXTRA+=(-p "wind_estimation:=true"); shift ;;
+        --estimate-failures) HIVE_EXTRA+=(-p "estimate_failures:=true"); shift ;;
         --fresh) HIVE_EXTRA+=(-p "fresh:=true"); shift ;;
         --upload-period) need "$@"; float_opt "$1" "$2"; UPLOAD_PERIOD="$2"; shift 2 ;;
         --plan-at-landed-fraction) need "$@"; float_opt "$1" "$2"; LANDED_FRACTION="$2"; shift 2 ;;

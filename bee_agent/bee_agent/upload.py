@@ -36,8 +36,13 @@ class Upload:
     simulated_time: float = 0.0
     wall_time: float = 0.0
     robots_landed: int = 0
+    """Robots of the share back at the hive (not failed) so far (issue 12): at the end of the
+    sortie, or at a batch boundary the robots landed until then; ``<= robots_flown``; the
+    hive's failure estimate counts them at the final batch."""
     batch_index: int = 0
+    """0-based batch of the shard's uploads in this sortie (0: one upload, today's)."""
     final: bool = True
+    """The shard's last upload of the sortie (always true with one upload)."""
     flown_by: int | None = None     # the shard that flew this share (None: shard_index itself)
 
     @property
@@ -45,7 +50,6 @@ class Upload:
         """The shard that actually flew the share: ``flown_by``, or ``shard_index`` when unset
         (a lost shard's share reassigned to a live one: :mod:`bee_agent.assignment`)."""
         return int(self.shard_index if self.flown_by is None else self.flown_by)
-
     def same_content(self, other: "Upload") -> bool:
         """True when both carry the same data (the timing fields ignored: a resend of the
         same result is the same upload; ``flown_by`` too: a share flown by another shard from

@@ -817,6 +817,13 @@ class Experiment:
             verb = "from the journal; planned in"
         self._plan_s = self._plan_times.get(j, 0.0)
         drift = st.records[j - 1].drift_estimate
+        extra = st.records[j - 1].extra or {}
+        if j == 1 and "battery" in extra:
+            self.log.warning(f"the planner does not model the scenario's battery ({extra['battery']})")
+        fest = extra.get("failure_estimate")
+        if fest is not None:
+            self.log.info(f"sortie {j}: planned with failure rate {fest['planned_with']:.6g} 1/s (estimate from "
+                          f"{fest['returned']} of {fest['flown']} robots back, {fest['rule']})")
         self.log.info(f"sortie {j}/{self.sortie_count}: {describe_params(params)} ({verb} {self._plan_s:.2f} s"
                       + (f", drift estimate ({drift[0]:.2f}, {drift[1]:.2f}) ft/s" if drift else "") + ")")
         if self._stop.is_set() or self.finished:      # interrupted while planning: the plan is journaled
@@ -825,8 +832,8 @@ class Experiment:
         b = Broadcast.from_params(params, experiment_id=self.experiment_id, sortie_index=j,
                                   sortie_count=self.sortie_count, robot_count=self.robots,
                                   shard_count=self.shard_count, sortie_duration=sw.sortie_duration, time_step=sw.dt,
-                                  k_fly=sw.k_fly, seed=self.seed, battery=getattr(sw, "battery", None),
-                                  upload_period=self.upload_period)
+                                  k_fly=sw.k_fly, seed=self.seed, failure_rate=sw.failure_rate,
+                                  battery=sw.battery, upload_period=self.upload_period)
         if j not in self._journaled_broadcasts:
             self._journal({"type": "broadcast", "sortie": j})
             self._journaled_broadcasts.add(j)
@@ -850,7 +857,8 @@ class Experiment:
         """Record sortie ``j``'s total (at ``cut``: the visits up to it) with the strategy and add
         its entry and log row."""
         st = self.strategy
-        st.record_upload(j, total)
+        st.record_upload(j, total, robots_flown=sum(int(u.robots_flown) for u in uploads.values()),
+                         robots_returned=sum(int(u.robots_landed) for u in uploads.values()))
         plan_s = self._plan_times.get(j, 0.0)
         entry = sortie_entry(st, j, plan_wall_time=plan_s, micro_wall_time=wait_s)
         if cut is not None:
@@ -860,7 +868,8 @@ class Experiment:
                             "visits": float(np.sum(total))}
         row = SortieLogRow(sortie=j, params=st.records[j - 1].params.to_mapping(), visits=float(total.sum()),
                            metrics=entry["metrics_after"], plan_s=plan_s, wait_s=wait_s,
-                           shards={str(k): {"robots": u.robots_flown, "visits": float(np.sum(u.visits_per_cell)),
+                           shards={str(k): {"robots": u.robots_flown, "landed": u.robots_landed,
+                                            "visits": float(np.sum(u.visits_per_cell)),
                                             "wall_time": u.wall_time,
                                             **({"flown_by": u.flier} if u.flier != k else {})}
                                    for k, u in sorted(uploads.items())})

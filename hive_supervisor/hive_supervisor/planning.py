@@ -10,6 +10,7 @@ in process and over ROS 2.
 
 from __future__ import annotations
 
+from .failure_estimation import FailureEstimator
 from .optimize import OPTIMIZERS, Planner
 from .strategy import HORIZONS, MODES, SortieStrategy
 from .wind_estimation import DriftEstimator
@@ -35,7 +36,7 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
                    wind_estimation=False, scheme="paper", accounting="cumulative", horizon="single",
                    robots=None, optimizer_options=None, estimator_scheme=None, progress=None,
                    target_margin=0.0, reuse_library=False, plan_time_limit=None,
-                   incremental=False) -> SortieStrategy:
+                   incremental=False, estimate_failures=None) -> SortieStrategy:
     """A :class:`SortieStrategy` for ``scenario``.
 
     Parameters
@@ -67,6 +68,12 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         :class:`hive_supervisor.optimize.Planner`. With ``wind_estimation`` the drift fit
         starts from the previous estimate (``DriftEstimator(warm_start=True)``). Other
         parameters when True.
+    estimate_failures : bool or None
+        Closed loop only: estimate the robot failure rate from the robots that come back
+        (:class:`hive_supervisor.failure_estimation.FailureEstimator`) and plan each sortie
+        with the estimate instead of the scenario's rate (default None: the scenario's
+        ``objective.estimate_failures``, itself default false; False: plan with the scenario's
+        rate, as before).
     """
     mode = strategy or scenario.objective.strategy
     if mode not in MODES:
@@ -85,6 +92,16 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
             raise ValueError("wind_estimation: only meaningful with the closed-loop strategy")
         estimator = DriftEstimator(scenario, scheme=estimator_scheme or scheme, robots=planner.robots,
                                    warm_start=bool(incremental))
+    if estimate_failures is None:
+        estimate_failures = bool(getattr(scenario.objective, "estimate_failures", False))
+    failure_estimator = None
+    if estimate_failures:
+        if mode != "closed":
+            raise ValueError("estimate_failures: only meaningful with the closed-loop strategy")
+        if incremental:
+            raise ValueError("estimate_failures: not with incremental planning (its library is built for the "
+                             "scenario's failure rate); use one of them")
+        failure_estimator = FailureEstimator(scenario, scheme=scheme, robots=planner.robots)
     n_plan = scenario.objective.sorties if mode == "open" or horizon == "remaining" else 1
     settings = {"strategy": mode, "optimizer": planner.optimizer_name, "budget": planner.budget_for(n_plan),
                 "seed": int(seed), "wind_estimation": bool(wind_estimation), "scheme": scheme,
@@ -97,17 +114,22 @@ def build_strategy(scenario, *, strategy=None, optimizer=DEFAULT_OPTIMIZER, budg
         settings["plan_time_limit"] = float(plan_time_limit)
     if incremental:
         settings["incremental"] = True
+    if estimate_failures:
+        settings["estimate_failures"] = True
     return SortieStrategy(scenario, planner, mode=mode, horizon=horizon, drift_estimator=estimator,
-                          predictor=planner.predict, settings=settings)
+                          predictor=planner.predict, settings=settings, failure_estimator=failure_estimator)
 
 
 def strategy_from_settings(scenario, settings: dict, *, budget: int) -> SortieStrategy:
     """:func:`build_strategy` from the hive node's parameters (``strategy``, ``optimizer``,
     ``seed``, ``wind_estimation``, ``scheme``, ``accounting``, ``horizon``,
-    ``target_margin``, ``incremental``; an empty ``strategy``/``optimizer`` means the default)."""
+    ``target_margin``, ``incremental``, ``estimate_failures``; an empty ``strategy``/``optimizer``
+    means the default; ``estimate_failures`` is on when the parameter or the scenario's
+    ``objective.estimate_failures`` is true)."""
     kw = {"optimizer": settings["optimizer"]} if settings.get("optimizer") else {}
     return build_strategy(scenario, strategy=settings.get("strategy") or None, budget=budget,
                           seed=settings.get("seed", 0), wind_estimation=settings.get("wind_estimation", False),
                           scheme=settings.get("scheme", "paper"), accounting=settings.get("accounting", "cumulative"),
                           horizon=settings.get("horizon", "single"), target_margin=settings.get("target_margin", 0.0),
-                          incremental=bool(settings.get("incremental", False)), **kw)
+                          incremental=bool(settings.get("incremental", False)),
+                          estimate_failures=bool(settings.get("estimate_failures", False)) or None, **kw)

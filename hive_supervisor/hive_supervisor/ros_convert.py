@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from bee_agent.broadcast import Broadcast
+from bee_agent.broadcast import BATTERY_FIELDS, Broadcast
 from bee_agent.upload import Upload
 from bee_agent.wire import broadcast_to_wire
-from field_world.ros_convert import battery_to_msg, f64_array, to_numpy
+from field_world.ros_convert import f64_array, to_numpy
 
 
 def broadcast_to_msg(b: Broadcast, *, stamp=None, frame_id: str = "field"):
@@ -40,7 +40,10 @@ def broadcast_to_msg(b: Broadcast, *, stamp=None, frame_id: str = "field"):
     msg.beacon_y = float(b.beacon_y)
     msg.switch_row = int(b.switch_row)
     msg.seed = int(b.seed)
-    battery_to_msg(msg, b.battery)
+    msg.failure_rate = float(b.failure_rate)
+    msg.battery = bool(b.battery)
+    for name in BATTERY_FIELDS:
+        setattr(msg, name, float(getattr(b, name)))
     msg.upload_period = float(b.upload_period)
     return msg
 

@@ -33,7 +33,8 @@ uploaded; ``nx``/``ny`` differ from the layout; ``visits_per_cell`` of the wrong
 length, negative, NaN or infinite; ``robots_flown`` differs from the shard's share
 (when the collector knows the robot count); ``flown_by`` neither the share's own shard
 nor a shard the share was assigned to (:meth:`UploadCollector.assign`, the
-``reassign`` shard-loss policy).
+``reassign`` shard-loss policy); ``robots_landed`` (robots back, not failed, issue 12)
+outside ``0..robots_flown`` or fewer than an earlier batch's.
 """
 
 from __future__ import annotations
@@ -209,8 +210,9 @@ class UploadCollector:
             if int(up.robots_flown) != share:
                 raise UploadRejected("robots_flown", f"shard {k} should fly {share} of {self.robot_count} robots, "
                                                      f"upload says {up.robots_flown}")
-        if int(up.robots_landed) > int(up.robots_flown):
-            raise UploadRejected("robots_landed", f"{up.robots_landed} landed of {up.robots_flown} robots flown")
+        if not 0 <= int(up.robots_landed) <= int(up.robots_flown):
+            raise UploadRejected("robots_landed", f"{up.robots_landed} robots back of {up.robots_flown} flown "
+                                                  f"(must be 0..robots_flown)")
         if got and int(up.robots_landed) < int(got[-1].robots_landed):
             raise UploadRejected("robots_landed", f"{up.robots_landed} is fewer than the {got[-1].robots_landed} "
                                                   f"landed by batch {len(got) - 1} (the count is cumulative)")

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from field_world.ros_convert import battery_from_msg, f64_array, to_numpy
+from field_world.ros_convert import f64_array, to_numpy
 
 from bee_agent.assignment import Assignment
-from bee_agent.broadcast import Broadcast
+from bee_agent.broadcast import BATTERY_FIELDS, Broadcast
 from bee_agent.upload import Upload
 from bee_agent.wire import broadcast_from_wire
 
@@ -27,7 +27,8 @@ def broadcast_from_msg(msg) -> Broadcast:
         time_step=float(msg.time_step), k_fly=float(msg.k_fly), speed=float(msg.speed),
         diffusion=float(msg.diffusion), hover_rate_per_row=to_numpy(msg.hover_rate_per_row, np.float64),
         beacon_x=float(msg.beacon_x), beacon_y=float(msg.beacon_y), switch_row=int(msg.switch_row),
-        seed=int(msg.seed), battery=battery_from_msg(msg), upload_period=float(msg.upload_period)))
+        seed=int(msg.seed), failure_rate=float(msg.failure_rate), battery=bool(msg.battery),
+        upload_period=float(msg.upload_period), **{name: float(getattr(msg, name)) for name in BATTERY_FIELDS}))
 
 
 def upload_to_msg(up: Upload, *, stamp=None):

@@ -24,13 +24,23 @@ Batched uploads (issue 12): :meth:`Shard.fly_batches` flies the same sortie and 
 runs (batch ``b``: the visits of the robots that landed since batch ``b - 1``, and the robots
 landed so far, :meth:`swarm_sim.micro.MicroModel.simulate`'s landing hook), then the final
 batch with every visit not sent yet (robots still out, failed or lost) and ``final`` true.
-Their visits add up to the single upload exactly. With ``upload_period`` 0 it is one upload
+Their visits add up to the single upload exactly (the final batch is what the robots that did
+not fail recorded, less what the earlier batches sent). With ``upload_period`` 0 it is one upload
 (batch 0, final), :meth:`Shard.fly`. Without a battery no robot lands, so a shard sends only
 the final batch (the option is allowed and changes nothing then).
 
-The battery comes in the broadcast (:attr:`bee_agent.broadcast.Broadcast.battery`); with a
-battery the micro model runs on the numpy backend (``backend="numba"`` is refused, naming it)
-and the live-view hook is not used (the battery loop has none).
+Robot failures and the battery (issue 12) come with the broadcast (``failure_rate``,
+``battery``/``battery_*``; the shard flies what the hive broadcasts, as it flies its motion
+parameters): the micro model's failure test and energy-limited return
+(:mod:`swarm_sim.micro`). The upload's ``robots_landed`` counts the share's robots that came
+back, i.e. did not fail (``n - n_failed``: landed early on low energy, or still out at
+``t_s`` and uploading then) at the final batch (at an earlier batch: the robots landed so
+far); its visits are those the robots that did not fail recorded (``recorded_visits``: a
+failed robot's visits happened, but never reach the hive; without failures the visits made,
+as before). A battery
+broadcast to a shard configured with ``backend="numba"`` is refused (field ``battery``: the
+battery runs on the numpy backend only); with the battery the live-view hook is not used
+(the model's chunked loop does not run the battery).
 
 ``swarm_sim_node`` wraps one shard for DDS; ``pollinate.inprocess`` runs ``K`` of them
 in one process. Both fly a sortie identically.
@@ -40,8 +50,10 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from bee_agent.assignment import AssignmentRejected, check_assignment
-from bee_agent.broadcast import FLY, IGNORE, BroadcastTracker
+from bee_agent.broadcast import FLY, IGNORE, BroadcastRejected, BroadcastTracker
 from bee_agent.checks import upload_period_steps
 from bee_agent.params import SortieParams
 from bee_agent.shares import shard_share
@@ -89,6 +101,9 @@ class Shard:
         """``("fly", params)`` for a new sortie to fly, ``("ignore", reason)`` for a duplicate
         or stale one; raises :class:`bee_agent.broadcast.BroadcastRejected` (naming the field)
         for an invalid or foreign one. State changes only on ``"fly"``."""
+        if getattr(broadcast, "battery", False) and self.backend == "numba":
+            raise BroadcastRejected("battery", "this shard runs the numba backend; the battery (energy-limited "
+                                               "return) flies on the numpy backend only (backend auto or numpy)")
         verdict, detail = self.tracker.decide(broadcast)
         if verdict == FLY:
             self._params = detail
@@ -135,14 +150,16 @@ class Shard:
         return self._params
 
     def model(self, broadcast) -> MicroModel:
-        """The micro model for the broadcast's ``k_fly``, ``t_s``, ``dt`` and battery (kept while they stay)."""
-        battery = getattr(broadcast, "battery", None)
-        key = (broadcast.k_fly, broadcast.sortie_duration, broadcast.time_step, battery)
+        """The micro model for the broadcast's ``k_fly``, ``t_s``, ``dt``, failure rate and battery
+        (kept while they stay)."""
+        battery = broadcast.battery_spec() if hasattr(broadcast, "battery_spec") else None
+        failure_rate = float(getattr(broadcast, "failure_rate", 0.0))
+        key = (broadcast.k_fly, broadcast.sortie_duration, broadcast.time_step, failure_rate, battery)
         model = self._models.get(key)
         if model is None:
             model = MicroModel(self.layout, k_fly=broadcast.k_fly, sortie_duration=broadcast.sortie_duration,
                                dt=broadcast.time_step, wind=self.wind, boundary=self.boundary, backend=self.backend,
-                               battery=battery)
+                               failure_rate=failure_rate, battery=battery)
             self._models = {key: model}
         return model
 
@@ -188,8 +205,16 @@ class Shard:
         res = model.simulate(params, broadcast.robot_count, seed=broadcast.seed, sortie_index=broadcast.sortie_index,
                              run_index=0, shard_index=share_k, shard_count=self.shard_count,
                              progress=progress, landing=(every, landed) if every else None)
-        upload(res.unsent_visits if every else res.visits, simulated_time=model.steps * model.dt,
-               landed=res.n_landed, final=True)
+        # what the share uploads: the visits of the robots that did not fail (recorded_visits; the
+        # visits made without failures); the robots back = every robot but the failed ones (landed
+        # early on low energy, or still out at t_s and uploading then)
+        recorded = res.recorded_visits if res.recorded_visits is not None else res.visits
+        if every:
+            sent = np.zeros_like(recorded)
+            for b in batches:
+                sent = sent + b.visits_per_cell
+            recorded = recorded - sent            # integer counts: exact
+        upload(recorded, simulated_time=model.steps * model.dt, landed=int(res.n_robots - res.n_failed), final=True)
         return batches
 
     def warm_up(self) -> None:

@@ -139,7 +139,8 @@ def test_a_shard_without_battery_sends_one_final_batch(battery_scenario):
     shard = Shard(battery_scenario.layout, wind=battery_scenario.wind)
     b = broadcast(battery_scenario, battery=False)
     ups = shard.fly_batches(b, shard.decide(b)[1])
-    assert len(ups) == 1 and ups[0].final and ups[0].robots_landed == 0
+    # no robot lands early; at t_s every robot that did not fail (here: all) is back and uploads
+    assert len(ups) == 1 and ups[0].final and ups[0].robots_landed == ups[0].robots_flown
 
 
 def test_a_broadcast_whose_period_is_not_whole_steps_is_refused(battery_scenario):

@@ -98,7 +98,8 @@ def test_numba_shard_refuses_a_battery_broadcast(layout):
 @pytest.mark.parametrize("lam,battery", [(0.02, None), (0.02, SHORT), (0.0, SHORT)])
 def test_shard_flies_the_broadcast_failures_and_battery(layout, lam, battery):
     """The upload is the micro model's run with the broadcast's rate and battery (as received:
-    the SI round trip); robots_landed = robots that did not fail."""
+    the SI round trip): what the robots that did not fail recorded (a failed robot's visits
+    happened but never reach the hive); robots_landed = robots that did not fail."""
     lay = roundtrip_layout(layout)
     shard = Shard(lay, shard_index=1, shard_count=2, wind=(1.0, -2.0))
     b = roundtrip_broadcast(make_broadcast(layout, failure_rate=lam, battery=battery))
@@ -107,7 +108,9 @@ def test_shard_flies_the_broadcast_failures_and_battery(layout, lam, battery):
     model = MicroModel(lay, k_fly=0.2, sortie_duration=20.0, dt=0.05, wind=(1.0, -2.0), failure_rate=lam,
                        battery=b.battery_spec())
     r = model.simulate(params, 300, seed=7, sortie_index=1, shard_index=1, shard_count=2)
-    np.testing.assert_array_equal(up.visits_per_cell, r.visits)
+    np.testing.assert_array_equal(up.visits_per_cell, r.recorded_visits)
+    if lam > 0:
+        assert r.recorded_visits.sum() < r.visits.sum()       # the failed robots' visits stay behind
     assert up.robots_flown == shard_share(300, 1, 2) == r.n_robots
     assert up.robots_landed == r.n_robots - r.n_failed
     assert up.final is True and up.batch_index == 0

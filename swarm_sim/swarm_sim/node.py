@@ -184,17 +184,26 @@ class SwarmSimNode(LifecycleNode):
                                f"{SORTIE_TOPIC}")
         self._worker.submit(self._run_logged, self.shard.warm_up, "micro-model warm-up")
 
+    def _signed(self, msg, what: str, topic: str) -> bool:
+        """True when ``msg`` carries a valid signature under the run's key (or the run signs
+        nothing); else the refusal is recorded and logged with the topic's publishers (their
+        endpoint GIDs) and False: the message changes no state."""
+        if self.key is None:
+            return True
+        problem = signature_problem(msg, self.key)
+        if problem:
+            self.rejected.append(("signature", problem))
+            self.get_logger().warning(f"rejected {what}: signature: {problem}; publishers on {topic}: "
+                                      f"{publishers_of(self, topic)}")
+        return not problem
+
     def _on_broadcast(self, msg):
         if not self.active:                    # held (no state change) until the shard is activated again
             self._held = msg
             return self.get_logger().info("broadcast held: this shard is inactive (ros2 lifecycle set ... activate)")
-        if self.key is not None:
-            problem = signature_problem(msg, self.key)
-            if problem:
-                self.rejected.append(("signature", problem))
-                return self.get_logger().warning(
-                    f"rejected broadcast (experiment {msg.experiment_id!r}, sortie {msg.sortie_index}): signature: "
-                    f"{problem}; publishers on {SORTIE_TOPIC}: {publishers_of(self, SORTIE_TOPIC)}")
+        if not self._signed(msg, f"broadcast (experiment {msg.experiment_id!r}, sortie {msg.sortie_index})",
+                            SORTIE_TOPIC):
+            return
         b = broadcast_from_msg(msg)
         try:
             verdict, detail = self.shard.decide(b)
@@ -223,13 +232,8 @@ class SwarmSimNode(LifecycleNode):
         if not self.active:
             self._held_assignments.append(msg)
             return
-        if self.key is not None:
-            problem = signature_problem(msg, self.key)
-            if problem:
-                self.rejected.append(("signature", problem))
-                return self.get_logger().warning(
-                    f"rejected assignment (sortie {msg.sortie_index}, share {msg.share_index}): signature: {problem}; "
-                    f"publishers on {ASSIGNMENT_TOPIC}: {publishers_of(self, ASSIGNMENT_TOPIC)}")
+        if not self._signed(msg, f"assignment (sortie {msg.sortie_index}, share {msg.share_index})", ASSIGNMENT_TOPIC):
+            return
         a = assignment_from_msg(msg)
         try:
             verdict, detail = self.shard.decide_assignment(a)

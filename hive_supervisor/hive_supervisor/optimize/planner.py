@@ -316,6 +316,12 @@ class Planner:
             info["failure_rate"] = float(model.failure_rate)
         if getattr(self.scenario.swarm, "battery", None) is not None:
             info["battery"] = BATTERY_FALLBACK
+        return self._finish(params, maps, info, evaluator=evaluator, budget=budget, t0=t0,
+                            sortie_index=sortie_index, n_sorties=n_sorties, drift=drift, objective=objective)
+
+    def _finish(self, params, maps, info, *, evaluator, budget, t0, sortie_index, n_sorties, drift, objective):
+        """The diagnostics every plan reports (into ``info``, kept as :attr:`last_info`, with
+        :attr:`last_maps`); returns ``params``."""
         info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=budget,
                     wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
                     n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],
@@ -439,13 +445,5 @@ class Planner:
                     refine_budget=int(refine))
         if self.plan_time_limit is not None:
             info.update(plan_time_limit=self.plan_time_limit, time_limited=bool(evaluator.time_limited))
-        info.update(optimizer=self.optimizer_name, evaluations=evaluator.count, budget=int(refine) + built,
-                    wall_time=time.perf_counter() - t0, seed=self.seed, sortie_index=int(sortie_index),
-                    n_sorties=int(n_sorties), drift=None if drift is None else [float(drift[0]), float(drift[1])],
-                    metric=self.metric, accounting=self.accounting, scheme=self.scheme,
-                    target_margin=self.target_margin,
-                    best_f=float(metrics.metric(self.metric, objective.total(maps), objective.true_target)),
-                    planned_f=float(objective.value(maps)), predicted_metrics=objective.all_metrics(maps))
-        self.last_info = info
-        self.last_maps = maps
-        return params
+        return self._finish(params, maps, info, evaluator=evaluator, budget=int(refine) + built, t0=t0,
+                            sortie_index=sortie_index, n_sorties=n_sorties, drift=drift, objective=objective)
